@@ -1,0 +1,48 @@
+"""The `lmdrepair` command line. Every stage is a subcommand that reads and writes files."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from lmdrepair.detect.cli import app as detect_app
+from lmdrepair.errors import LmdError
+from lmdrepair.plan.cli import register as register_plan
+from lmdrepair.sim.cli import app as sim_app
+
+app = typer.Typer(
+    help="lmdrepair: laser metal deposition repair of revolving parts (mm, degrees, part frame Z = rotation axis).",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.add_typer(sim_app, name="sim")
+app.add_typer(detect_app, name="detect")
+register_plan(app)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the CLI; a :class:`LmdError` becomes one line on stderr and exit 2."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except LmdError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        return 2
+    except typer.Exit as exc:
+        return int(exc.exit_code or 0)
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        return 130
+    except Exception as exc:  # click usage errors and the like
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            return exc.exit_code
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Stage 1: defect detection on metal surface images (ONNX YOLO models)."""

@@ -1,0 +1,1 @@
+"""Stage 2: visual scanning, stitching, spatial map, localization, ToF scan plans."""

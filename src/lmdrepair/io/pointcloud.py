@@ -1,0 +1,346 @@
+"""Point cloud readers and writers: PLY, PCD, XYZ/CSV/TXT and NPY.
+
+All readers return an ``(N, 3)`` float64 array of x, y, z in mm (part frame).
+Rows with NaN/inf are passed through (cleaning drops them); a file that cannot
+be parsed raises :class:`~lmdrepair.errors.InputError` naming the file.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+from lmdrepair.errors import InputError
+from lmdrepair.io.atomic import atomic_write_bytes
+
+POINT_CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".csv", ".txt", ".npy")
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
+    """Read a point cloud file; the format follows the suffix.
+
+    Returns:
+        ``(N, 3)`` float64 array, mm.
+    Raises:
+        InputError: missing, empty, unknown-format or garbled file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: file is empty")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".ply":
+            pts = _read_ply(path)
+        elif suffix == ".pcd":
+            pts = _read_pcd(path)
+        elif suffix in (".xyz", ".csv", ".txt"):
+            pts = _read_text(path)
+        elif suffix == ".npy":
+            pts = _read_npy(path)
+        else:
+            raise InputError(
+                f"{path}: unknown point cloud format {suffix!r} (use one of {', '.join(POINT_CLOUD_SUFFIXES)})"
+            )
+    except InputError:
+        raise
+    except (ValueError, KeyError, IndexError, UnicodeDecodeError, EOFError, OSError) as exc:
+        raise InputError(f"{path}: cannot parse point cloud ({exc})") from None
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(f"{path}: expected x y z columns, got shape {pts.shape}")
+    if pts.shape[0] == 0:
+        raise InputError(f"{path}: holds no points")
+    return pts
+
+
+def _read_text(path: Path) -> np.ndarray:
+    text = path.read_text(encoding="utf-8", errors="strict")
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith(("#", "//"))]
+    if not lines:
+        raise InputError(f"{path}: holds no points")
+    delim = "," if "," in lines[0] or (len(lines) > 1 and "," in lines[1]) else None
+    cols = [0, 1, 2]
+    first = _split(lines[0], delim)
+    if not _all_numeric(first):
+        names = [c.strip().strip('"').lower() for c in first]
+        try:
+            cols = [_column_index(names, a) for a in ("x", "y", "z")]
+        except ValueError:
+            cols = [0, 1, 2]
+        lines = lines[1:]
+        if not lines:
+            raise InputError(f"{path}: header only, no points")
+    ncol = max(cols) + 1
+    out = np.empty((len(lines), 3))
+    try:
+        data = np.loadtxt(io.StringIO("\n".join(lines)), delimiter=delim, ndmin=2, usecols=cols)
+        out[:] = data
+    except ValueError:
+        for i, ln in enumerate(lines):
+            parts = _split(ln, delim)
+            if len(parts) < ncol:
+                raise InputError(f"{path}: row {i + 1} has {len(parts)} columns, need {ncol}") from None
+            try:
+                out[i] = [float(parts[c]) for c in cols]
+            except ValueError:
+                raise InputError(f"{path}: row {i + 1} is not numeric: {ln[:60]!r}") from None
+    return out
+
+
+def _column_index(names: list[str], axis: str) -> int:
+    for cand in (axis, f"{axis}_mm", f"{axis} (mm)", f"{axis}[mm]"):
+        if cand in names:
+            return names.index(cand)
+    raise ValueError(axis)
+
+
+def _split(line: str, delim: str | None) -> list[str]:
+    return [p for p in (line.split(delim) if delim else line.split()) if p != "" or delim]
+
+
+def _all_numeric(parts: list[str]) -> bool:
+    try:
+        [float(p) for p in parts]
+    except ValueError:
+        return False
+    return True
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    arr = np.load(path, allow_pickle=False)
+    if arr.dtype.names:
+        return np.column_stack([arr[n].astype(float) for n in ("x", "y", "z")])
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise InputError(f"{path}: expected an (N, 3) array, got shape {arr.shape}")
+    return arr[:, :3].astype(float)
+
+
+def _read_header(f, path: Path, end_token: bytes, max_lines: int = 200) -> list[str]:
+    lines = []
+    for _ in range(max_lines):
+        raw = f.readline()
+        if not raw:
+            raise InputError(f"{path}: header ends before '{end_token.decode()}'")
+        line = raw.decode("ascii", errors="strict").strip()
+        lines.append(line)
+        if line.split()[:1] == [end_token.decode()] or line.startswith(end_token.decode()):
+            return lines
+    raise InputError(f"{path}: header too long or missing '{end_token.decode()}'")
+
+
+def _read_ply(path: Path) -> np.ndarray:
+    with open(path, "rb") as f:
+        magic = f.readline().strip()
+        if magic != b"ply":
+            raise InputError(f"{path}: not a PLY file (no 'ply' magic)")
+        header = _read_header(f, path, b"end_header")
+        fmt = None
+        elements: list[tuple[str, int, list[tuple[str, str, str | None]]]] = []
+        for line in header:
+            tok = line.split()
+            if not tok or tok[0] in ("comment", "obj_info", "end_header"):
+                continue
+            if tok[0] == "format":
+                fmt = tok[1]
+            elif tok[0] == "element":
+                elements.append((tok[1], int(tok[2]), []))
+            elif tok[0] == "property":
+                if not elements:
+                    raise InputError(f"{path}: property before any element")
+                if tok[1] == "list":
+                    elements[-1][2].append((tok[4], _PLY_TYPES[tok[3]], _PLY_TYPES[tok[2]]))
+                else:
+                    elements[-1][2].append((tok[2], _PLY_TYPES[tok[1]], None))
+        if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+            raise InputError(f"{path}: unsupported PLY format {fmt!r}")
+        names = [e[0] for e in elements]
+        if "vertex" not in names:
+            raise InputError(f"{path}: PLY has no vertex element")
+        body = f.read()
+    if fmt == "ascii":
+        rows = body.decode("ascii").split("\n")
+        offset = 0
+        for name, count, props in elements:
+            if name == "vertex":
+                block = rows[offset:offset + count]
+                if len(block) < count:
+                    raise InputError(f"{path}: PLY ends after {len(block)} of {count} vertices")
+                pnames = [p[0] for p in props]
+                idx = [pnames.index(a) for a in ("x", "y", "z")]
+                data = np.loadtxt(io.StringIO("\n".join(block)), ndmin=2)
+                if data.shape[0] != count:
+                    raise InputError(f"{path}: PLY has {data.shape[0]} vertex rows, header says {count}")
+                return data[:, idx]
+            offset += count
+    endian = "<" if fmt == "binary_little_endian" else ">"
+    offset = 0
+    for name, count, props in elements:
+        if any(p[2] is not None for p in props):
+            if name == "vertex":
+                raise InputError(f"{path}: PLY vertex element with list properties is not supported")
+            raise InputError(f"{path}: PLY element {name!r} with lists stored before the vertices")
+        dtype = np.dtype([(p[0], endian + p[1]) for p in props])
+        if name == "vertex":
+            need = dtype.itemsize * count
+            if len(body) - offset < need:
+                raise InputError(f"{path}: PLY binary body is truncated ({len(body) - offset} of {need} bytes)")
+            arr = np.frombuffer(body, dtype=dtype, count=count, offset=offset)
+            return np.column_stack([arr[a].astype(float) for a in ("x", "y", "z")])
+        offset += dtype.itemsize * count
+    raise InputError(f"{path}: PLY has no vertex element")
+
+
+def _lzf_decompress(data: bytes, out_len: int) -> bytes:
+    """Decompress LZF (as used by PCD ``binary_compressed``)."""
+    out = bytearray(out_len)
+    i = o = 0
+    n = len(data)
+    while i < n:
+        ctrl = data[i]
+        i += 1
+        if ctrl < 32:
+            length = ctrl + 1
+            out[o:o + length] = data[i:i + length]
+            i += length
+            o += length
+        else:
+            length = ctrl >> 5
+            ref = o - ((ctrl & 0x1F) << 8) - 1
+            if length == 7:
+                length += data[i]
+                i += 1
+            ref -= data[i]
+            i += 1
+            length += 2
+            if ref < 0:
+                raise ValueError("corrupt LZF stream")
+            for _ in range(length):
+                out[o] = out[ref]
+                o += 1
+                ref += 1
+    if o != out_len:
+        raise ValueError(f"LZF stream decoded to {o} bytes, expected {out_len}")
+    return bytes(out)
+
+
+def _read_pcd(path: Path) -> np.ndarray:
+    with open(path, "rb") as f:
+        header = _read_header(f, path, b"DATA")
+        body = f.read()
+    meta: dict[str, list[str]] = {}
+    for line in header:
+        tok = line.split()
+        if tok and not tok[0].startswith("#"):
+            meta[tok[0].upper()] = tok[1:]
+    for key in ("FIELDS", "DATA"):
+        if key not in meta:
+            raise InputError(f"{path}: PCD header lacks {key}")
+    fields = meta["FIELDS"]
+    sizes = [int(s) for s in meta.get("SIZE", ["4"] * len(fields))]
+    types = meta.get("TYPE", ["F"] * len(fields))
+    counts = [int(c) for c in meta.get("COUNT", ["1"] * len(fields))]
+    npts = int(meta["POINTS"][0]) if "POINTS" in meta else int(meta["WIDTH"][0]) * int(meta.get("HEIGHT", ["1"])[0])
+    for a in ("x", "y", "z"):
+        if a not in fields:
+            raise InputError(f"{path}: PCD has no field {a!r}")
+    kind = meta["DATA"][0].lower()
+    if kind == "ascii":
+        cols, c = {}, 0
+        for name, cnt in zip(fields, counts):
+            cols[name] = c
+            c += cnt
+        rows = body.decode("ascii").split("\n")
+        rows = [r for r in rows if r.strip()]
+        if len(rows) < npts:
+            raise InputError(f"{path}: PCD ends after {len(rows)} of {npts} points")
+        data = np.loadtxt(io.StringIO("\n".join(rows[:npts])), ndmin=2)
+        return data[:, [cols["x"], cols["y"], cols["z"]]]
+    np_types = {("F", 4): "f4", ("F", 8): "f8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4",
+                ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4", ("U", 8): "u8", ("I", 8): "i8"}
+    fdt = [(name, "<" + np_types[(t.upper(), s)], (cnt,) if cnt > 1 else ()) for name, s, t, cnt in
+           zip(fields, sizes, types, counts)]
+    # `_` is the PCL padding field; duplicate names are made unique.
+    seen: dict[str, int] = {}
+    dt_fields = []
+    for name, t, shape in fdt:
+        k = seen.get(name, 0)
+        seen[name] = k + 1
+        dt_fields.append((name if k == 0 else f"{name}__{k}", t, shape))
+    dtype = np.dtype(dt_fields)
+    if kind == "binary":
+        if len(body) < dtype.itemsize * npts:
+            raise InputError(f"{path}: PCD binary body is truncated")
+        arr = np.frombuffer(body, dtype=dtype, count=npts)
+        return np.column_stack([arr[a].astype(float) for a in ("x", "y", "z")])
+    if kind == "binary_compressed":
+        if len(body) < 8:
+            raise InputError(f"{path}: PCD compressed body is truncated")
+        csize, usize = np.frombuffer(body[:8], dtype="<u4")
+        raw = _lzf_decompress(body[8:8 + int(csize)], int(usize))
+        # Compressed PCD stores fields column by column (structure of arrays).
+        out, off = {}, 0
+        for (name, t, shape), cnt in zip(dt_fields, counts):
+            n_bytes = np.dtype(t).itemsize * cnt * npts
+            out[name] = np.frombuffer(raw, dtype=t, count=cnt * npts, offset=off)[: npts * cnt:cnt]
+            off += n_bytes
+        return np.column_stack([out[a].astype(float) for a in ("x", "y", "z")])
+    raise InputError(f"{path}: unsupported PCD DATA {kind!r}")
+
+
+def point_cloud_bytes(points: np.ndarray, suffix: str, *, binary: bool = True,
+                      normals: np.ndarray | None = None) -> bytes:
+    """Encode ``(N, 3)`` points (and optional normals) in the format of ``suffix``."""
+    pts = np.asarray(points, dtype=np.float64)
+    suffix = suffix.lower()
+    cols = pts if normals is None else np.column_stack([pts, normals])
+    names = ["x", "y", "z"] + ([] if normals is None else ["nx", "ny", "nz"])
+    if suffix == ".ply":
+        head = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
+                f"element vertex {len(pts)}"] + [f"property double {n}" for n in names] + ["end_header"]
+        hb = ("\n".join(head) + "\n").encode("ascii")
+        if binary:
+            return hb + cols.astype("<f8").tobytes()
+        return hb + _ascii_rows(cols)
+    if suffix == ".pcd":
+        head = ["# .PCD v0.7 - Point Cloud Data file format", "VERSION 0.7", "FIELDS " + " ".join(names),
+                "SIZE " + " ".join("8" for _ in names), "TYPE " + " ".join("F" for _ in names),
+                "COUNT " + " ".join("1" for _ in names), f"WIDTH {len(pts)}", "HEIGHT 1",
+                "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {len(pts)}", f"DATA {'binary' if binary else 'ascii'}"]
+        hb = ("\n".join(head) + "\n").encode("ascii")
+        return hb + (cols.astype("<f8").tobytes() if binary else _ascii_rows(cols))
+    if suffix in (".xyz", ".txt"):
+        return _ascii_rows(cols)
+    if suffix == ".csv":
+        return (",".join(f"{n}_mm" if len(n) == 1 else n for n in names) + "\n").encode() + _ascii_rows(cols, ",")
+    if suffix == ".npy":
+        buf = io.BytesIO()
+        np.save(buf, cols)
+        return buf.getvalue()
+    raise InputError(f"unknown point cloud format {suffix!r} (use one of {', '.join(POINT_CLOUD_SUFFIXES)})")
+
+
+def _ascii_rows(cols: np.ndarray, sep: str = " ") -> bytes:
+    buf = io.StringIO()
+    np.savetxt(buf, cols, fmt="%.6f", delimiter=sep)
+    return buf.getvalue().encode("ascii")
+
+
+def write_point_cloud(path: str | os.PathLike, points: np.ndarray, *, binary: bool = True,
+                      normals: np.ndarray | None = None) -> Path:
+    """Write points atomically; format from the suffix (PLY/PCD binary unless ``binary=False``)."""
+    path = Path(path)
+    return atomic_write_bytes(path, point_cloud_bytes(points, path.suffix, binary=binary, normals=normals))
+
+

@@ -1,0 +1,95 @@
+"""`lmdrepair plan`, `lmdrepair sample-cloud` and `lmdrepair demo`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from lmdrepair.geometry.coords import ProcessingSystem
+from lmdrepair.plan.config import SurfaceSide
+
+PRESETS = ("fixed-bend", "ring", "band")
+
+
+def plan_command(
+    cloud: Path = typer.Argument(..., help="point cloud (.ply .pcd .xyz .csv .txt .npy), mm, part frame"),
+    out: Path = typer.Option(..., "--out", "-o", help="output folder"),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="YAML file of planning parameters"),
+    preset: Optional[str] = typer.Option(None, "--preset", help=f"load a case's parameters: {', '.join(PRESETS)}"),
+    clad_height_mm: Optional[float] = typer.Option(None, help="max clad height per layer, mm"),
+    clad_width_mm: Optional[float] = typer.Option(None, help="clad width, mm"),
+    max_pitch_mm: Optional[float] = typer.Option(None, help="max allowable pitch, mm"),
+    clad_orientation_deg: Optional[float] = typer.Option(None, help="clad orientation from the u axis, deg"),
+    cross_hatching: Optional[bool] = typer.Option(None, "--cross-hatching/--no-cross-hatching",
+                                                  help="alternate +/- orientation by layer"),
+    layer_offset: Optional[float] = typer.Option(None, help="every other layer offset, pitches: 0 or 0.5"),
+    path_segment_min_mm: Optional[float] = typer.Option(None, help="min interpolation interval, mm"),
+    path_segment_max_mm: Optional[float] = typer.Option(None, help="max interpolation interval, mm"),
+    min_clad_length_mm: Optional[float] = typer.Option(None, help="drop paths shorter than this, mm"),
+    surface_side: Optional[SurfaceSide] = typer.Option(None, help="external (bottom-up) or internal (top-down)"),
+    processing_system: Optional[ProcessingSystem] = typer.Option(None, help="CYL, SPH or CART"),
+    build_target_mm: Optional[str] = typer.Option(None, help="'max' or a reference radius/height, mm"),
+    tilt_limit_deg: Optional[float] = typer.Option(None, help="max head tilt from vertical, deg"),
+    speed_nominal_mm_s: Optional[float] = typer.Option(None, help="speed for a full layer thickness, mm/s"),
+    speed_min_mm_s: Optional[float] = typer.Option(None, help="min processing speed, mm/s"),
+    speed_max_mm_s: Optional[float] = typer.Option(None, help="max processing speed, mm/s"),
+    transition_speed_mm_s: Optional[float] = typer.Option(None, help="laser-off travel speed, mm/s"),
+    mesh_max_edge_mm: Optional[float] = typer.Option(None, help="longest kept mesh edge, mm (default auto)"),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="write PNG figures and the HTML view"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display or summary"),
+) -> None:
+    """Plan layered laser-cladding tool-paths for the damage in CLOUD; write them to OUT."""
+    from lmdrepair.plan.config import load_config
+    from lmdrepair.plan.presets import preset_config_path
+    from lmdrepair.plan.run import run_plan
+
+    overrides = {k: v for k, v in locals().items() if k not in
+                 ("cloud", "out", "config", "preset", "figures", "quiet", "load_config",
+                  "preset_config_path", "run_plan")}
+    if layer_offset is not None:
+        overrides["layer_offset"] = 0.5 if layer_offset == 0.5 else (0 if layer_offset == 0 else layer_offset)
+    base = preset_config_path(preset) if preset else None
+    cfg = load_config(base, None)
+    if config is not None:
+        cfg = load_config(config, {**cfg.model_dump(exclude_unset=True)} if base else None)
+        if base:
+            merged = {**load_config(base).model_dump(exclude_unset=True)}
+            merged.update(load_config(config).model_dump(exclude_unset=True))
+            cfg = load_config(None, merged)
+    cfg = load_config(None, {**cfg.model_dump(exclude_unset=True), **overrides})
+    run_plan(cloud, out, cfg, figures=figures, quiet=quiet)
+
+
+def sample_cloud_command(
+    case: str = typer.Argument(..., help=f"case preset: {', '.join(PRESETS)}"),
+    output: Path = typer.Option(..., "--output", "-o", help="output file (.ply .pcd .xyz .csv .npy)"),
+    seed: int = typer.Option(0, help="random seed (noise)"),
+    points: Optional[int] = typer.Option(None, help="approximate number of points (default: the thesis's)"),
+    ascii_: bool = typer.Option(False, "--ascii", help="ASCII instead of binary PLY/PCD"),
+) -> None:
+    """Write a synthetic replica of one of the thesis's three case-study scans."""
+    from lmdrepair.io.pointcloud import write_point_cloud
+    from lmdrepair.plan.presets import sample_cloud
+
+    pts = sample_cloud(case, seed=seed, points=points)
+    write_point_cloud(output, pts, binary=not ascii_)
+    typer.echo(f"wrote {len(pts)} points to {output}")
+
+
+def demo_command(
+    out: Path = typer.Option(Path("out/demo"), "--out", "-o", help="output folder"),
+    seed: int = typer.Option(0, help="random seed"),
+) -> None:
+    """Run the end-to-end demo on the embedded virtual case and write everything to OUT."""
+    from lmdrepair.pipeline import run_demo
+
+    run_demo(out, seed=seed)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the planning commands to the top-level CLI."""
+    app.command("plan")(plan_command)
+    app.command("sample-cloud")(sample_cloud_command)
+    app.command("demo")(demo_command)

@@ -1,0 +1,130 @@
+"""Repair planning parameters (thesis Table 4.3), validated with pydantic.
+
+YAML files hold these field names; every field is also a ``lmdrepair plan``
+option. Lengths are mm, angles degrees, speeds mm/s.
+"""
+
+from __future__ import annotations
+
+import enum
+import os
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from lmdrepair.errors import InputError, ParameterError
+from lmdrepair.geometry.coords import ProcessingSystem
+
+
+class SurfaceSide(str, enum.Enum):
+    """Which side of the wall is repaired; fixes the build-up direction."""
+
+    external = "external"  # bottom-up: toward larger radius / +z
+    internal = "internal"  # top-down: toward the axis / -z
+
+
+class RepairConfig(BaseModel):
+    """All parameters of one repair plan."""
+
+    model_config = ConfigDict(extra="forbid", use_enum_values=False)
+
+    clad_height_mm: float = Field(1.0, gt=0, description="maximum clad (bead) height one layer can build, mm")
+    clad_width_mm: float = Field(3.0, gt=0, description="clad (bead) width, mm")
+    max_pitch_mm: float = Field(1.85, gt=0, description="maximum allowable pitch (clad centre spacing), mm")
+    clad_orientation_deg: float = Field(0.0, ge=-180, le=180,
+                                        description="clad direction from the unwrapped u (x) axis, deg")
+    cross_hatching: bool = Field(False, description="alternate +alpha / -alpha orientation by layer")
+    layer_offset: Literal[0, 0.5] = Field(0, description="offset of every other layer, in pitches: 0 or 0.5")
+    path_segment_min_mm: float = Field(3.0, gt=0, description="minimum interpolation interval, mm")
+    path_segment_max_mm: float = Field(6.0, gt=0, description="maximum interpolation interval (defocus bound), mm")
+    min_clad_length_mm: float = Field(2.0, ge=0, description="paths shorter than this are dropped, mm")
+    surface_side: SurfaceSide = Field(SurfaceSide.external,
+                                      description="external: bottom-up build; internal: top-down")
+    processing_system: ProcessingSystem = Field(ProcessingSystem.CYL, description="CYL, SPH or CART")
+    build_target_mm: Literal["max"] | float = Field(
+        "max", description="'max' (the cloud's outermost radius) or a reference radius / height, mm")
+    tilt_limit_deg: float = Field(30.0, ge=0, lt=90, description="largest head tilt from the vertical, deg")
+    speed_nominal_mm_s: float = Field(8.0, gt=0, description="speed that deposits one full layer thickness, mm/s")
+    speed_min_mm_s: float = Field(3.0, gt=0, description="slowest processing speed, mm/s")
+    speed_max_mm_s: float = Field(21.26, gt=0, description="fastest processing speed, mm/s")
+    transition_speed_mm_s: float = Field(100.0, gt=0, description="laser-off travel speed, mm/s")
+    outlier_neighbours: int = Field(8, ge=2, description="k of the k-NN statistical outlier filter")
+    outlier_std_ratio: float = Field(4.0, gt=0, description="drop points whose mean k-NN distance exceeds "
+                                                            "mean + ratio * std")
+    mesh_max_edge_mm: float | None = Field(None, gt=0, description="longest kept Delaunay edge, mm "
+                                                                     "(default: factor x median edge)")
+    mesh_edge_factor: float = Field(3.0, gt=1, description="auto mesh edge limit as a multiple of the "
+                                                           "median Delaunay edge")
+
+    @field_validator("build_target_mm", mode="before")
+    @classmethod
+    def _target(cls, v):
+        if isinstance(v, str) and v.strip().lower() == "max":
+            return "max"
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise ValueError("must be 'max' or a number (mm)") from None
+        if f != f or f in (float("inf"), float("-inf")):
+            raise ValueError("must be finite")
+        return f
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.max_pitch_mm > self.clad_width_mm:
+            raise ValueError(f"max_pitch_mm ({self.max_pitch_mm}) must not exceed clad_width_mm "
+                             f"({self.clad_width_mm}): clads would not touch")
+        if self.path_segment_min_mm > self.path_segment_max_mm:
+            raise ValueError(f"path_segment_min_mm ({self.path_segment_min_mm}) exceeds "
+                             f"path_segment_max_mm ({self.path_segment_max_mm})")
+        if not self.speed_min_mm_s <= self.speed_nominal_mm_s <= self.speed_max_mm_s:
+            raise ValueError("need speed_min_mm_s <= speed_nominal_mm_s <= speed_max_mm_s")
+        return self
+
+
+def _format_validation(exc: ValidationError, source: str) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "config"
+        msg = err["msg"].removeprefix("Value error, ")
+        parts.append(f"{loc}: {msg}")
+    return f"{source}: " + "; ".join(parts)
+
+
+def make_config(values: dict, source: str = "parameters") -> RepairConfig:
+    """Validate a dict of parameters; errors become a one-line ParameterError."""
+    try:
+        return RepairConfig(**values)
+    except ValidationError as exc:
+        raise ParameterError(_format_validation(exc, source)) from None
+    except TypeError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
+
+
+def load_config(path: str | os.PathLike | None, overrides: dict | None = None) -> RepairConfig:
+    """Read a YAML config (or start from defaults) and apply CLI overrides."""
+    values: dict = {}
+    source = "parameters"
+    if path is not None:
+        path = Path(path)
+        source = str(path)
+        if not path.is_file():
+            raise InputError(f"{path}: no such config file")
+        try:
+            loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except yaml.YAMLError as exc:
+            raise InputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, dict):
+            raise InputError(f"{path}: expected a mapping of parameter names to values")
+        values.update(loaded)
+    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    return make_config(values, source)
+
+
+def config_to_dict(config: RepairConfig) -> dict:
+    """Plain JSON/YAML-ready dict of a config (enums as strings)."""
+    return config.model_dump(mode="json")

@@ -1,0 +1,1 @@
+"""Virtual repair cell: synthetic damaged parts, rendered camera, ToF sensor, positioner."""
