@@ -45,20 +45,18 @@ def plan_command(
     from lmdrepair.plan.presets import preset_config_path
     from lmdrepair.plan.run import run_plan
 
-    overrides = {k: v for k, v in locals().items() if k not in
-                 ("cloud", "out", "config", "preset", "figures", "quiet", "load_config",
-                  "preset_config_path", "run_plan")}
-    if layer_offset is not None:
-        overrides["layer_offset"] = 0.5 if layer_offset == 0.5 else (0 if layer_offset == 0 else layer_offset)
-    base = preset_config_path(preset) if preset else None
-    cfg = load_config(base, None)
-    if config is not None:
-        cfg = load_config(config, {**cfg.model_dump(exclude_unset=True)} if base else None)
-        if base:
-            merged = {**load_config(base).model_dump(exclude_unset=True)}
-            merged.update(load_config(config).model_dump(exclude_unset=True))
-            cfg = load_config(None, merged)
-    cfg = load_config(None, {**cfg.model_dump(exclude_unset=True), **overrides})
+    options = dict(
+        clad_height_mm=clad_height_mm, clad_width_mm=clad_width_mm, max_pitch_mm=max_pitch_mm,
+        clad_orientation_deg=clad_orientation_deg, cross_hatching=cross_hatching, layer_offset=layer_offset,
+        path_segment_min_mm=path_segment_min_mm, path_segment_max_mm=path_segment_max_mm,
+        min_clad_length_mm=min_clad_length_mm, surface_side=surface_side, processing_system=processing_system,
+        build_target_mm=build_target_mm, tilt_limit_deg=tilt_limit_deg, speed_nominal_mm_s=speed_nominal_mm_s,
+        speed_min_mm_s=speed_min_mm_s, speed_max_mm_s=speed_max_mm_s,
+        transition_speed_mm_s=transition_speed_mm_s, mesh_max_edge_mm=mesh_max_edge_mm,
+    )
+    if layer_offset is not None and float(layer_offset) == int(layer_offset):
+        options["layer_offset"] = int(layer_offset)
+    cfg = load_config(preset_config_path(preset) if preset else None, config, overrides=options)
     run_plan(cloud, out, cfg, figures=figures, quiet=quiet)
 
 

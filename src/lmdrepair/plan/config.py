@@ -45,6 +45,8 @@ class RepairConfig(BaseModel):
     processing_system: ProcessingSystem = Field(ProcessingSystem.CYL, description="CYL, SPH or CART")
     build_target_mm: Literal["max"] | float = Field(
         "max", description="'max' (the cloud's outermost radius) or a reference radius / height, mm")
+    min_build_height_mm: float = Field(0.05, ge=0, description="a cloud shallower than this below the target "
+                                                               "has no damage to build, mm")
     tilt_limit_deg: float = Field(30.0, ge=0, lt=90, description="largest head tilt from the vertical, deg")
     speed_nominal_mm_s: float = Field(8.0, gt=0, description="speed that deposits one full layer thickness, mm/s")
     speed_min_mm_s: float = Field(3.0, gt=0, description="slowest processing speed, mm/s")
@@ -103,26 +105,32 @@ def make_config(values: dict, source: str = "parameters") -> RepairConfig:
         raise ParameterError(f"{source}: {exc}") from None
 
 
-def load_config(path: str | os.PathLike | None, overrides: dict | None = None) -> RepairConfig:
-    """Read a YAML config (or start from defaults) and apply CLI overrides."""
+def read_config_values(path: str | os.PathLike) -> dict:
+    """The parameter mapping of a YAML file, unvalidated."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such config file")
+    try:
+        loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if loaded is None:
+        return {}
+    if not isinstance(loaded, dict):
+        raise InputError(f"{path}: expected a mapping of parameter names to values")
+    return loaded
+
+
+def load_config(*paths: str | os.PathLike | None, overrides: dict | None = None) -> RepairConfig:
+    """Defaults, then each YAML file in turn, then non-None ``overrides`` (CLI options)."""
     values: dict = {}
-    source = "parameters"
-    if path is not None:
-        path = Path(path)
-        source = str(path)
-        if not path.is_file():
-            raise InputError(f"{path}: no such config file")
-        try:
-            loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except yaml.YAMLError as exc:
-            raise InputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-        if loaded is None:
-            loaded = {}
-        if not isinstance(loaded, dict):
-            raise InputError(f"{path}: expected a mapping of parameter names to values")
-        values.update(loaded)
+    sources = []
+    for path in paths:
+        if path is not None:
+            values.update(read_config_values(path))
+            sources.append(str(path))
     values.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    return make_config(values, source)
+    return make_config(values, " + ".join(sources) or "parameters")
 
 
 def config_to_dict(config: RepairConfig) -> dict:

@@ -1,0 +1,127 @@
+"""Planner outputs: toolpaths.csv (thesis Table 4.5), plan.json (Table 4.4), layer PLYs."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lmdrepair.io.mesh import mesh_ply_bytes
+from lmdrepair.plan.config import config_to_dict
+from lmdrepair.plan.planner import RepairPlan
+
+TOOLPATH_COLUMNS = ("layer", "point_code", "depth_mm", "x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg",
+                    "j1_deg", "speed_mm_s", "nx", "ny", "nz")
+
+
+def toolpaths_csv(plan: RepairPlan) -> str:
+    """Processing points, one row each, in cladding order (Table 4.5 columns first)."""
+    tp = plan.toolpaths
+    cols = np.column_stack([tp.layer, tp.point_code, tp.depth_mm, tp.xyz, tp.wpr_deg, tp.j1_deg,
+                            tp.speed_mm_s, tp.normals])
+    decimals = np.array([0, 0, 4, 4, 4, 4, 4, 4, 4, 4, 3, 6, 6, 6])
+    # Round first and add 0.0 so that -0.0 prints as 0.0: bytes must not hinge on rounding noise.
+    cols = np.round(cols * 10.0 ** decimals) / 10.0 ** decimals + 0.0
+    buf = io.StringIO()
+    fmt = [f"%.{d}f" for d in decimals]
+    np.savetxt(buf, cols, fmt=fmt, delimiter=",", header=",".join(TOOLPATH_COLUMNS), comments="")
+    return buf.getvalue()
+
+
+def plan_summary(plan: RepairPlan) -> dict:
+    """plan.json: thesis Table 4.4 fields first, then per-layer data and the parameters."""
+    tp = plan.toolpaths
+    cycle_s, travel_m = plan.estimated_cycle()
+    per_layer = [
+        {
+            "layer": lp.index,
+            "bottom_mm": round(plan.layers[lp.index - 1].bottom_mm, 6),
+            "top_mm": round(plan.layers[lp.index - 1].top_mm, 6),
+            "orientation_deg": lp.clad.orientation_deg,
+            "cladding_edge_mm": round(lp.clad.edge_mm, 6),
+            "clads": lp.clad.n_clads,
+            "pitch_mm": round(lp.clad.pitch_mm, 6),
+            "overlap_ratio": round(lp.clad.overlap_ratio, 6),
+            "half_pitch_offset": lp.shifted,
+            "mesh_vertices": int(len(plan.layers[lp.index - 1].vertices)),
+            "mesh_faces": int(len(plan.layers[lp.index - 1].faces)),
+            "raw_path_points": lp.raw_points,
+            "paths": lp.paths,
+            "points": lp.points,
+        }
+        for lp in plan.layer_plans
+    ]
+    return {
+        "build_radius_mm": round(plan.build_target_mm, 6),
+        "layers": plan.n_layers,
+        "mesh_vertices": int(sum(len(lay.vertices) for lay in plan.layers)),
+        "mesh_faces": int(sum(len(lay.faces) for lay in plan.layers)),
+        "layer_thickness_mm": round(plan.layer_thickness_mm, 6),
+        "pitch_mm": round(plan.clad.pitch_mm, 6),
+        "overlap_ratio": round(plan.clad.overlap_ratio, 6),
+        "raw_path_points": int(plan.raw_path_points),
+        "processing_paths": int(tp.n_paths),
+        "processing_points": int(tp.n_points),
+        "processing_time_s": round(plan.planning_time_s, 3),
+        "building_edge_mm": round(plan.building_edge_mm, 6),
+        "cladding_edge_mm": round(plan.clad.edge_mm, 6),
+        "clads_original_mesh": plan.clad.n_clads,
+        "damage_mesh_vertices": int(len(plan.mesh_vertices)),
+        "damage_mesh_faces": int(len(plan.mesh_faces)),
+        "mesh_max_edge_mm": round(plan.mesh_edge_limit_mm, 6),
+        "full_circumference": plan.full_circumference,
+        "seam_deg": round(float(np.degrees(plan.unwrapping.theta0_rad)), 6),
+        "tilt_clamped_points": int(tp.clamped.sum()),
+        "tilt_max_deg": round(float(tp.tilt_deg.max()), 4),
+        "speed_min_mm_s": round(float(tp.speed_mm_s.min()), 4),
+        "speed_mean_mm_s": round(float(tp.speed_mm_s.mean()), 4),
+        "speed_max_mm_s": round(float(tp.speed_mm_s.max()), 4),
+        "estimated_cycle_time_s": round(cycle_s, 1),
+        "estimated_travel_m": round(travel_m, 3),
+        "cleaning": {
+            "input_points": plan.clean.input_points,
+            "non_finite_dropped": plan.clean.non_finite,
+            "duplicates_dropped": plan.clean.duplicates,
+            "outliers_dropped": plan.clean.outliers,
+            "kept_points": plan.clean.kept,
+        },
+        "per_layer": per_layer,
+        "parameters": config_to_dict(plan.config),
+        "frames": {
+            "toolpaths": "part (user) frame, mm; W,P,R fixed-XYZ deg; J1 headstock deg",
+            "layers_ply": "part frame, mm",
+            "unwrapping": "u = R_ref*theta (from seam_deg), v = z, h = r (CYL)",
+        },
+    }
+
+
+def layer_ply(plan: RepairPlan, k: int) -> bytes:
+    """Layer ``k`` (1-based) substrate surface in the part frame, with normals."""
+    lay = plan.layers[k - 1]
+    xyz = plan.unwrapping.inverse(lay.vertices)
+    nrm = plan.unwrapping.normals_to_cartesian(lay.vertices, lay.vertex_normals)
+    return mesh_ply_bytes(xyz, lay.faces, nrm, comment=f"lmdrepair layer {k}: substrate between "
+                                                      f"h={lay.bottom_mm:.4f} and {lay.top_mm:.4f} mm; part frame")
+
+
+def write_plan_files(plan: RepairPlan, out: Path) -> list[Path]:
+    """Write CSV, JSON and PLY outputs into folder ``out`` (no figures)."""
+    out = Path(out)
+    written = []
+    (out / "toolpaths.csv").write_text(toolpaths_csv(plan), encoding="utf-8")
+    written.append(out / "toolpaths.csv")
+    (out / "plan.json").write_text(json.dumps(plan_summary(plan), indent=2) + "\n", encoding="utf-8")
+    written.append(out / "plan.json")
+    layer_dir = out / "layers"
+    layer_dir.mkdir(exist_ok=True)
+    for k in range(1, plan.n_layers + 1):
+        p = layer_dir / f"layer_{k:02d}.ply"
+        p.write_bytes(layer_ply(plan, k))
+        written.append(p)
+    dm = out / "damage_mesh.ply"
+    xyz = plan.unwrapping.inverse(plan.mesh_vertices)
+    dm.write_bytes(mesh_ply_bytes(xyz, plan.mesh_faces, comment="lmdrepair damage mesh; part frame"))
+    written.append(dm)
+    return written

@@ -1,0 +1,186 @@
+"""Planner figures: PNGs like thesis Fig. 4.15 a-f and one interactive HTML view."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lmdrepair.plan.planner import RepairPlan
+
+MAX_FACES = 12000     # per figure; larger meshes are subsampled for drawing only
+MAX_POINTS = 20000
+
+
+def _subsample(n: int, limit: int) -> np.ndarray:
+    return np.arange(n) if n <= limit else np.linspace(0, n - 1, limit).astype(np.int64)
+
+
+def _path_lines(points: np.ndarray, ptr: np.ndarray) -> np.ndarray:
+    """Points with a NaN row after each path, for one-call line plots."""
+    out = np.full((len(points) + len(ptr) - 1, 3), np.nan)
+    idx = np.arange(len(points)) + np.repeat(np.arange(len(ptr) - 1), np.diff(ptr))
+    out[idx] = points
+    return out
+
+
+def _layer_colours(n: int):
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    return [cmap(i / max(n - 1, 1)) for i in range(n)]
+
+
+def write_figures(plan: RepairPlan, out: Path) -> list[Path]:
+    """Write ``fig_a`` ... ``fig_f`` PNGs and ``plan_3d.html`` into ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    written = []
+    uw = plan.unwrapping
+    tp = plan.toolpaths
+    colours = _layer_colours(plan.n_layers)
+    meta = {"Software": None}
+    cloud_uvh = uw.forward(plan.cloud_xyz)
+
+    def save(fig, name):
+        p = out / name
+        fig.savefig(p, dpi=110, metadata=meta)
+        plt.close(fig)
+        written.append(p)
+
+    # a. cloud in CYL
+    fig = plt.figure(figsize=(7, 5))
+    ax = fig.add_subplot(projection="3d")
+    i = _subsample(len(cloud_uvh), MAX_POINTS)
+    sc = ax.scatter(cloud_uvh[i, 0], cloud_uvh[i, 1], cloud_uvh[i, 2] * uw.side, c=cloud_uvh[i, 2] * uw.side,
+                    s=2, cmap="viridis")
+    fig.colorbar(sc, ax=ax, shrink=0.6, label="r (mm)")
+    ax.set(xlabel="u = R·θ (mm)", ylabel="z (mm)", zlabel="r (mm)", title="a. point cloud, unwrapped CYL")
+    save(fig, "fig_a_cloud_cyl.png")
+
+    # b. damage mesh
+    fig = plt.figure(figsize=(7, 5))
+    ax = fig.add_subplot(projection="3d")
+    v, f = plan.mesh_vertices, plan.mesh_faces[_subsample(len(plan.mesh_faces), MAX_FACES)]
+    ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2] * uw.side, triangles=f, cmap="viridis", linewidth=0.1,
+                    edgecolor="k", alpha=0.9)
+    ax.set(xlabel="u (mm)", ylabel="z (mm)", zlabel="r (mm)",
+           title=f"b. damage mesh ({len(plan.mesh_faces)} faces)")
+    save(fig, "fig_b_damage_mesh.png")
+
+    # c. reconstructed layers (3D)
+    fig = plt.figure(figsize=(7, 5))
+    ax = fig.add_subplot(projection="3d")
+    per = max(MAX_FACES // max(plan.n_layers, 1), 200)
+    for lay, col in zip(plan.layers, colours):
+        if len(lay.faces) == 0:
+            continue
+        ff = lay.faces[_subsample(len(lay.faces), per)]
+        ax.plot_trisurf(lay.vertices[:, 0], lay.vertices[:, 1], lay.vertices[:, 2] * uw.side, triangles=ff,
+                        color=col, linewidth=0, alpha=0.8)
+    ax.set(xlabel="u (mm)", ylabel="z (mm)", zlabel="r (mm)",
+           title=f"c. reconstructed layers ({plan.n_layers} × {plan.layer_thickness_mm:.4f} mm)")
+    save(fig, "fig_c_layers.png")
+
+    # d. section through the layers across the widest part of the damage
+    fig, ax = plt.subplots(figsize=(8, 4))
+    vdeep = plan.mesh_vertices[np.argmin(plan.mesh_vertices[:, 2])]
+    for lay, col in zip(plan.layers, colours):
+        _section(ax, lay.vertices, lay.faces, vdeep[0], col, f"layer {lay.index}", uw.side)
+    _section(ax, plan.mesh_vertices, plan.mesh_faces, vdeep[0], "k", "damaged surface", uw.side, lw=2)
+    ax.set(xlabel="z (mm)", ylabel="r (mm)", title=f"d. layer substrates, section at u = {vdeep[0]:.1f} mm")
+    if plan.n_layers <= 16:
+        ax.legend(fontsize=6, ncol=2)
+    save(fig, "fig_d_layer_section.png")
+
+    # e. paths in CYL coloured by layer
+    fig = plt.figure(figsize=(7, 5))
+    ax = fig.add_subplot(projection="3d")
+    for k, col in zip(range(1, plan.n_layers + 1), colours):
+        sel = np.flatnonzero(tp.layer[tp.ptr[:-1]] == k)
+        if len(sel) == 0:
+            continue
+        sub_ptr = np.concatenate([[0], np.cumsum(tp.ptr[sel + 1] - tp.ptr[sel])])
+        pts = np.concatenate([tp.uvh[tp.ptr[j]:tp.ptr[j + 1]] for j in sel])
+        line = _path_lines(pts, sub_ptr)
+        ax.plot(line[:, 0], line[:, 1], line[:, 2] * uw.side, color=col, lw=0.7)
+    ax.set(xlabel="u (mm)", ylabel="z (mm)", zlabel="r (mm)",
+           title=f"e. clad paths, unwrapped CYL ({tp.n_paths} paths)")
+    save(fig, "fig_e_paths_cyl.png")
+
+    # f. paths in CART with normals
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    line = _path_lines(tp.xyz, tp.ptr)
+    ax.plot(line[:, 0], line[:, 1], line[:, 2], color="tab:blue", lw=0.6)
+    j = _subsample(tp.n_points, 600)
+    span = float(np.ptp(tp.xyz, axis=0).max()) or 1.0
+    ax.quiver(tp.xyz[j, 0], tp.xyz[j, 1], tp.xyz[j, 2], tp.normals[j, 0], tp.normals[j, 1], tp.normals[j, 2],
+              length=0.05 * span, color="tab:red", lw=0.5)
+    ax.set(xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)", title="f. tool-paths and normals, part frame")
+    save(fig, "fig_f_paths_cart.png")
+
+    written.append(write_html(plan, out / "plan_3d.html"))
+    return written
+
+
+def _section(ax, v, f, u0, colour, label, side, lw=1.0):
+    """Plot the cut of a surface with the plane u = u0 as (z, r)."""
+    if len(f) == 0:
+        return
+    fu = v[f, 0]
+    hit = (fu.min(axis=1) < u0) & (fu.max(axis=1) >= u0)
+    segs = []
+    for tri in f[hit]:
+        p = v[tri]
+        pts = []
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            if (p[a, 0] < u0) != (p[b, 0] < u0):
+                t = (u0 - p[a, 0]) / (p[b, 0] - p[a, 0])
+                pts.append(p[a] + t * (p[b] - p[a]))
+        if len(pts) == 2:
+            segs.append(pts)
+    if not segs:
+        return
+    s = np.array(segs)
+    from matplotlib.collections import LineCollection
+
+    ax.add_collection(LineCollection(s[:, :, [1, 2]] * [1, side], colors=[colour], linewidths=lw, label=label))
+    ax.autoscale()
+
+
+def write_html(plan: RepairPlan, path: Path) -> Path:
+    """Self-contained interactive 3-D view (plotly, no network) of layers and paths, part frame."""
+    import plotly.graph_objects as go
+
+    uw = plan.unwrapping
+    tp = plan.toolpaths
+    fig = go.Figure()
+    per = max(60000 // max(plan.n_layers, 1), 500)
+    colours = _layer_colours(plan.n_layers)
+    for lay, col in zip(plan.layers, colours):
+        if len(lay.faces) == 0:
+            continue
+        ff = lay.faces[_subsample(len(lay.faces), per)]
+        xyz = uw.inverse(lay.vertices)
+        rgb = f"rgb({int(col[0] * 255)},{int(col[1] * 255)},{int(col[2] * 255)})"
+        fig.add_trace(go.Mesh3d(x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], i=ff[:, 0], j=ff[:, 1], k=ff[:, 2],
+                                color=rgb, opacity=0.5, name=f"layer {lay.index}", showlegend=True,
+                                legendgroup=f"L{lay.index}"))
+        sel = np.flatnonzero(tp.layer[tp.ptr[:-1]] == lay.index)
+        if len(sel):
+            sub_ptr = np.concatenate([[0], np.cumsum(tp.ptr[sel + 1] - tp.ptr[sel])])
+            pts = np.concatenate([tp.xyz[tp.ptr[j]:tp.ptr[j + 1]] for j in sel])
+            line = _path_lines(pts, sub_ptr)
+            fig.add_trace(go.Scatter3d(x=line[:, 0], y=line[:, 1], z=line[:, 2], mode="lines",
+                                       line=dict(color=rgb, width=4), name=f"paths {lay.index}",
+                                       legendgroup=f"L{lay.index}"))
+    fig.update_layout(title=f"lmdrepair plan: {plan.n_layers} layers, {tp.n_paths} paths, {tp.n_points} points "
+                            "(part frame, mm)", scene=dict(aspectmode="data"), margin=dict(l=0, r=0, t=40, b=0))
+    html = fig.to_html(include_plotlyjs=True, full_html=True, div_id="lmdrepair-plan")
+    path.write_text(html, encoding="utf-8")
+    return path

@@ -1,0 +1,81 @@
+"""Resampling of raw clad paths into processing points (thesis 4.3.3)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lmdrepair.plan.paths import PathSet
+
+
+def path_lengths(paths: PathSet) -> np.ndarray:
+    """``(P,)`` 3-D polyline length of each path, mm (unwrapped frame)."""
+    seg = np.linalg.norm(np.diff(paths.points, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    return cum[paths.ptr[1:] - 1] - cum[paths.ptr[:-1]]
+
+
+def resample_paths(paths: PathSet, segment_max_mm: float, min_length_mm: float) -> tuple[PathSet, np.ndarray]:
+    """Resample every path at an even interval no longer than ``segment_max_mm``.
+
+    The interval of a path of length ``L`` is ``L / ceil(L / segment_max_mm)``:
+    the longest even spacing within the defocus bound, so points sit on the
+    raw polyline (hence on the layer surface) and both ends are kept. Normals
+    are interpolated linearly and renormalised. Paths shorter than
+    ``min_length_mm`` (or of a single point) are dropped.
+
+    Returns:
+        The resampled paths and a ``(P,)`` mask of the input paths kept.
+    """
+    if paths.n_paths == 0:
+        return PathSet.empty(), np.zeros(0, bool)
+    pts, nrm, ptr = paths.points, paths.normals, paths.ptr
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    start_cum = cum[ptr[:-1]]
+    length = cum[ptr[1:] - 1] - start_cum
+    n_pts = ptr[1:] - ptr[:-1]
+    keep = (length >= min_length_mm) & (n_pts >= 2) & (length > 0)
+    if not keep.any():
+        return PathSet.empty(), keep
+    kp = np.flatnonzero(keep)
+    n_seg = np.maximum(1, np.ceil(length[kp] / segment_max_mm - 1e-9)).astype(np.int64)
+    step = length[kp] / n_seg
+    n_out = n_seg + 1
+    out_ptr = np.concatenate([[0], np.cumsum(n_out)])
+    owner = np.repeat(np.arange(len(kp)), n_out)
+    j = np.arange(out_ptr[-1]) - np.repeat(out_ptr[:-1], n_out)
+    target = start_cum[kp][owner] + j * step[owner]
+    lo = ptr[kp][owner]
+    hi = ptr[kp + 1][owner] - 2          # last segment start of the path
+    seg_i = np.clip(np.searchsorted(cum, target, side="right") - 1, lo, hi)
+    denom = cum[seg_i + 1] - cum[seg_i]
+    t = np.clip((target - cum[seg_i]) / np.where(denom > 0, denom, 1.0), 0.0, 1.0)[:, None]
+    new_pts = pts[seg_i] + t * (pts[seg_i + 1] - pts[seg_i])
+    last = j == n_seg[owner]
+    new_pts[last] = pts[ptr[kp + 1][owner][last] - 1]  # exact end point
+    new_nrm = nrm[seg_i] + t * (nrm[seg_i + 1] - nrm[seg_i])
+    new_nrm /= np.linalg.norm(new_nrm, axis=1, keepdims=True)
+    return PathSet(new_pts, new_nrm, out_ptr, paths.clipper[kp]), keep
+
+
+def path_tangents(paths: PathSet) -> np.ndarray:
+    """``(M, 3)`` unit travel directions (central differences, one-sided at the ends)."""
+    pts, ptr = paths.points, paths.ptr
+    m = len(pts)
+    if m == 0:
+        return np.empty((0, 3))
+    idx = np.arange(m)
+    owner = np.repeat(np.arange(paths.n_paths), ptr[1:] - ptr[:-1])
+    nxt = np.minimum(idx + 1, ptr[1:][owner] - 1)
+    prv = np.maximum(idx - 1, ptr[:-1][owner])
+    t = pts[nxt] - pts[prv]
+    n = np.linalg.norm(t, axis=1, keepdims=True)
+    return t / np.where(n > 0, n, 1.0)
+
+
+def point_codes(ptr: np.ndarray) -> np.ndarray:
+    """Thesis Table 4.5 point codes: 1 path start, 2 middle, 0 end."""
+    codes = np.full(int(ptr[-1]), 2, np.int8)
+    codes[ptr[1:] - 1] = 0
+    codes[ptr[:-1]] = 1
+    return codes

@@ -1,0 +1,158 @@
+"""Procedural machined-metal texture and defect appearance, evaluated at (theta, z).
+
+The texture lives on the part surface, so every view (camera frame at any pose
+and rotation, or the unwrapped map) samples the same seeded pattern:
+
+* turning marks: a 1-D band-limited profile along z (streaks running along
+  theta), slowly modulated along theta;
+* fine grain and slow blotches: value-noise grids periodic in theta;
+* defects: darker and grainier inside, an irregular oxidised rim around the
+  outline (grey: darker; RGB: brown tint), less specular sheen.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from lmdrepair.sim.config import AppearanceConfig
+from lmdrepair.sim.workpiece import Workpiece
+
+TWO_PI = 2.0 * math.pi
+
+
+class _PeriodicGrid:
+    """Smoothed Gaussian noise on a ``(nz, nu)`` grid, periodic in u, bilinear lookup."""
+
+    def __init__(self, rng: np.random.Generator, circumference_mm: float, z0: float, z1: float,
+                 cell_mm: float, smooth_cells: float):
+        nu = max(int(round(circumference_mm / cell_mm)), 4)
+        self.du = circumference_mm / nu
+        self.z0 = z0
+        self.dz = cell_mm
+        nz = int(math.ceil((z1 - z0) / cell_mm)) + 2
+        g = rng.standard_normal((nz, nu))
+        if smooth_cells > 0:
+            g = ndimage.gaussian_filter(g, smooth_cells, mode=("nearest", "wrap"))
+        g = (g - g.mean()) / (g.std() + 1e-12)
+        self.grid = g.astype(np.float32)
+        self.nu, self.nz = nu, nz
+        self.flat = self.grid.ravel()
+
+    def __call__(self, u_mm: np.ndarray, z_mm: np.ndarray) -> np.ndarray:
+        fu = np.asarray(u_mm, dtype=np.float32) / np.float32(self.du)
+        fz = (np.asarray(z_mm, dtype=np.float32) - np.float32(self.z0)) / np.float32(self.dz)
+        iu = np.floor(fu)
+        iz = np.clip(np.floor(fz), 0, self.nz - 2)
+        au = fu - iu
+        az = np.clip(fz - iz, 0.0, 1.0)
+        iu = np.mod(iu.astype(np.int64), self.nu)
+        iu1 = iu + 1
+        iu1[iu1 == self.nu] = 0
+        row = iz.astype(np.int64) * self.nu
+        g = self.flat
+        top = g[row + iu] * (1 - au) + g[row + iu1] * au
+        bot = g[row + self.nu + iu] * (1 - au) + g[row + self.nu + iu1] * au
+        return top * (1 - az) + bot * az
+
+
+class SurfaceAppearance:
+    """Albedo, sheen and tint of a workpiece's surface (seeded by ``cfg.seed``)."""
+
+    def __init__(self, part: Workpiece, cfg: AppearanceConfig | None = None):
+        self.part = part
+        self.cfg = cfg or part.cfg.appearance
+        c = self.cfg
+        rng = np.random.default_rng(c.seed)
+        R, L = part.radius_mm, part.length_mm
+        self.circ = TWO_PI * R
+        self.fine = _PeriodicGrid(rng, self.circ, -2.0, L + 2.0, c.texture_cell_mm, 0.6)
+        self.coarse = _PeriodicGrid(rng, self.circ, -8.0, L + 8.0, 2.0, 1.5)
+        # turning marks: 1-D profile along z at 0.05 mm, band limited (0.3..3 mm)
+        self.mark_dz = 0.05
+        n = int(math.ceil((L + 4.0) / self.mark_dz)) + 2
+        w = rng.standard_normal(n)
+        marks = ndimage.gaussian_filter1d(w, 4.0) * 1.0 + ndimage.gaussian_filter1d(w, 20.0) * 2.0
+        marks = (marks - marks.mean()) / (marks.std() + 1e-12)
+        self.marks = marks.astype(np.float32)
+        self.mark_z0 = -2.0
+        # per-defect look, seeded by the defect's own seed
+        self.defect_look = []
+        for f in part.features:
+            r = np.random.default_rng([c.seed, f.seed, f.index])
+            self.defect_look.append({
+                "dark": c.defect_darkening * r.uniform(0.7, 1.15),
+                "rim_pos": r.uniform(0.95, 1.1),
+                "rim_width": r.uniform(0.08, 0.16),
+                "rim": c.oxide_rim * r.uniform(0.6, 1.2),
+                "u_off": r.uniform(0, self.circ),
+            })
+
+    def turning(self, z_mm: np.ndarray) -> np.ndarray:
+        f = (np.asarray(z_mm, dtype=np.float32) - np.float32(self.mark_z0)) / np.float32(self.mark_dz)
+        i = np.clip(np.floor(f), 0, len(self.marks) - 2).astype(np.int64)
+        a = np.clip(f - i, 0.0, 1.0)
+        return self.marks[i] * (1 - a) + self.marks[i + 1] * a
+
+    def shade_terms(self, theta_rad: np.ndarray, z_mm: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Surface look at points ``(theta rad, z mm)`` (1-D arrays).
+
+        Returns ``albedo`` (float32, ~0..1), ``specular weight`` (float32),
+        and, where any point lies near a defect, ``(oxide weight, index mask)``
+        as a float32 array over the points and a boolean array of the points
+        inside/near defects; ``None, None`` when none.
+        """
+        c = self.cfg
+        theta = np.asarray(theta_rad)
+        z = np.asarray(z_mm)
+        u = np.mod(theta, TWO_PI) * np.float32(self.part.radius_mm)
+        coarse = self.coarse(u, z)
+        marks = self.turning(z) * (1.0 + 0.35 * coarse)
+        fine = self.fine(u, z)
+        alb = np.float32(c.base_albedo) * (1.0 + np.float32(c.turning_marks) * marks
+                                           + np.float32(c.fine_noise) * fine + np.float32(c.coarse_noise) * coarse)
+        spec = np.float32(c.specular) * (1.0 + 0.4 * marks)
+        oxide = None
+        near = None
+        if self.part.features:
+            depth, s, which = self.part.depth_rad(theta, z, with_s=True)
+            near = which >= 0
+            if near.any():
+                idx = np.nonzero(near)[0]
+                w = which[idx]
+                ss = s[idx].astype(np.float32)
+                looks = self.defect_look
+                dark = np.array([lk["dark"] for lk in looks], np.float32)[w]
+                rpos = np.array([lk["rim_pos"] for lk in looks], np.float32)[w]
+                rwid = np.array([lk["rim_width"] for lk in looks], np.float32)[w]
+                rimk = np.array([lk["rim"] for lk in looks], np.float32)[w]
+                uoff = np.array([lk["u_off"] for lk in looks], np.float32)[w]
+                dmax = np.array([f.max_depth() for f in self.part.features], np.float32)[w]
+                inside = np.clip(depth[idx].astype(np.float32) / dmax, 0, 1)
+                wobble = self.coarse(u[idx] + uoff, z[idx] * 1.3)
+                s_eff = ss * (1.0 + 0.08 * wobble)
+                core = np.clip((1.05 - s_eff) / 0.25, 0, 1)
+                core = core * core * (3 - 2 * core)
+                rough = self.fine(u[idx] * 2.7 + uoff, z[idx] * 2.7)
+                a = alb[idx] * (1.0 - dark * (0.5 * core + 0.5 * inside))
+                a = a * (1.0 + np.float32(c.defect_roughness) * core * rough)
+                ox = rimk * np.exp(-((s_eff - rpos) / rwid) ** 2) * (0.7 + 0.3 * wobble)
+                ox = np.clip(ox, 0, 1)
+                alb[idx] = a * (1.0 - 0.35 * ox)
+                spec[idx] = spec[idx] * (1.0 - 0.8 * core) * (1.0 - ox)
+                oxide = np.zeros(theta.shape, np.float32)
+                oxide[idx] = ox
+        return np.clip(alb, 0.0, 1.5), np.maximum(spec, 0.0), oxide, near
+
+    def colourise(self, grey: np.ndarray, oxide: np.ndarray | None) -> np.ndarray:
+        """``(N,)`` grey -> ``(N, 3)`` RGB with the metal tint and the oxide tint."""
+        metal = np.asarray(self.cfg.metal_rgb, np.float32)
+        rgb = grey[:, None] * metal[None, :]
+        if oxide is not None:
+            ox = np.asarray(self.cfg.oxide_rgb, np.float32)
+            k = oxide[:, None]
+            rgb = rgb * (1 - k) + grey[:, None] * ox[None, :] * 1.3 * k
+        return rgb
