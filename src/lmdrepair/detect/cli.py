@@ -64,9 +64,86 @@ def train(
     threads: Optional[int] = typer.Option(None, help="torch CPU threads (default: all cores)."),
     resume: bool = typer.Option(False, "--resume", help="Continue <project>/<name>/weights/last.pt."),
 ) -> None:
-    """Train a YOLO detector/segmenter from its YAML, offline (needs `lmdrepair[train]`)."""
+    """Train a YOLO detector/segmenter from its YAML, offline (needs the train extra)."""
     from lmdrepair.detect import train as tr
 
     run = tr.train(data, project, name, model, epochs, imgsz, batch, seed, device, workers, resume=resume,
                    threads=threads)
     typer.echo(f"{run}: training done (weights/best.pt, weights/last.pt, lmdrepair_run.json)")
+
+
+@app.command()
+def val(
+    data: Path = typer.Argument(..., help="NEU-DET-layout folder, YOLO data.yaml / dataset folder."),
+    model: str = typer.Option("neu-det", help="Shipped model name or .onnx path."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for metrics.json, per_class.md, PNGs."),
+    split: str = typer.Option("test", help="Split of a data.yaml."),
+    conf: float = typer.Option(0.25, help="Operating score threshold (precision, recall, confusion matrix)."),
+    iou: float = typer.Option(0.7, help="NMS IoU."),
+) -> None:
+    """Evaluate an ONNX model (no torch): P, R, mAP@0.5, mAP@0.5:0.95, per-class AP, plots."""
+    from lmdrepair.detect import registry
+    from lmdrepair.detect.val import per_class_table, validate
+
+    det = registry.load(model)
+    m = validate(det, data, out, split, conf, iou)
+    typer.echo(per_class_table(m))
+    typer.echo(f"{m['images']} images, {m['seconds_per_image'] * 1000:.1f} ms/image" + (f"; wrote {out}" if out else ""))
+
+
+@app.command()
+def predict(
+    images: list[Path] = typer.Argument(..., help="Image file(s) of any size."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder: <stem>.json and <stem>.png per image."),
+    model: str = typer.Option("neu-det", help="Shipped model name or .onnx path."),
+    conf: float = typer.Option(0.25, help="Score threshold."),
+    iou: float = typer.Option(0.7, help="NMS IoU within a tile."),
+    tile: Optional[int] = typer.Option(None, help="Tile size px (default: model imgsz; 0 = whole image letterboxed)."),
+    overlap: Optional[int] = typer.Option(None, help="Tile overlap px (default: tile/4)."),
+    merge_iou: float = typer.Option(0.5, help="IoU within the shared strip to merge detections across tiles."),
+    png: bool = typer.Option(True, help="Write the annotated PNG."),
+) -> None:
+    """Detect defects (tiled, merged across seams); JSON detections + annotated PNG per image."""
+    from lmdrepair.detect import registry
+    from lmdrepair.detect.val import predict_file
+
+    det = registry.load(model)
+    for im in images:
+        doc = predict_file(det, im, out / f"{im.stem}.json", conf, iou, tile, overlap, merge_iou, png)
+        typer.echo(f"{im}: {len(doc['detections'])} detections in {doc['seconds']:.2f} s -> {out / (im.stem + '.json')}")
+
+
+@app.command()
+def export(
+    weights: Path = typer.Argument(..., help="Trained ultralytics weights (best.pt)."),
+    out: Path = typer.Option(..., "--out", "-o", help="ONNX file to write (+ .json metadata beside it)."),
+    imgsz: Optional[int] = typer.Option(None, help="Input size (default: the training size)."),
+    samples: list[Path] = typer.Option([], "--sample", help="Images to check ONNX against torch on (repeatable)."),
+    sample_dir: Optional[Path] = typer.Option(None, help="Folder of check images (--n-samples spread over it)."),
+    n_samples: int = typer.Option(16, help="How many images of --sample-dir."),
+) -> None:
+    """Export to ONNX and check against torch: same boxes within 1 px / 0.01 score (needs the train extra)."""
+    from lmdrepair.detect import train as tr
+    from lmdrepair.detect.dataset import list_images
+    from lmdrepair.errors import LmdError
+
+    files = list(samples)
+    if sample_dir is not None:
+        found = list_images(sample_dir)
+        files += found[:: max(1, len(found) // max(n_samples, 1))][:n_samples]
+    report = tr.export_onnx(weights, out, imgsz, files)
+    typer.echo(f"{out}: exported; check on {len(report['images'])} images: max box diff {report['max_box_px']:.3f} px, "
+               f"max score diff {report['max_score']:.4f}, unmatched {report['unmatched']}")
+    if files and not report["passed"]:
+        raise LmdError(f"{out}: ONNX model differs from {weights} beyond 1 px / 0.01 score (see {out.with_suffix('.json')})")
+
+
+@app.command("models")
+def models_cmd() -> None:
+    """List the shipped models."""
+    from lmdrepair.detect import registry
+
+    for name in registry.available():
+        meta = registry.MODELS_DIR / f"{name}.json"
+        info = json.loads(meta.read_text()) if meta.is_file() else {}
+        typer.echo(f"{name}: {info.get('task', '?')}, imgsz {info.get('imgsz', '?')}, classes {', '.join(info.get('names', []))}")

@@ -209,7 +209,7 @@ def write_yolo(
     import cv2
 
     out = Path(out)
-    stems = [a.image.stem if images is None else a.image.name for a in anns]
+    stems = [a.image.stem for a in anns]
     if len(set(stems)) != len(stems):
         raise InputError(f"{anns[0].image.parent}: duplicate image stems")
     if sources is None:
@@ -231,7 +231,7 @@ def write_yolo(
                 shutil.copyfile(ann.image, stage / "images" / part / ann.image.name)
                 label_stem = ann.image.stem
             else:
-                cv2.imwrite(str(stage / "images" / part / f"{stem}.png"), images[stem])
+                cv2.imwrite(str(stage / "images" / part / f"{stem}.png"), images[ann.image.name])
                 label_stem = stem
             lines = yolo_seg_lines(ann) if segmentation else yolo_box_lines(ann)
             (stage / "labels" / part / f"{label_stem}.txt").write_text("".join(l + "\n" for l in lines))
@@ -365,5 +365,5 @@ def convert_masks(
 ) -> dict:
     """Mask layout ``src`` → YOLO segmentation dataset of tiles in ``out``."""
     anns, pixels = load_mask_folder(src, classes, tile, overlap)
-    sources = {a.image.name: a.image.name.rsplit("_y", 1)[0] for a in anns}
+    sources = {a.image.stem: a.image.stem.rsplit("_y", 1)[0] for a in anns}
     return write_yolo(anns, classes, out, fractions, seed, segmentation=True, images=pixels, sources=sources)

@@ -239,7 +239,14 @@ def export_onnx(
                             device="cpu", nms=False))
     names = [model.names[i] for i in sorted(model.names)]
     meta = {"names": names, "imgsz": size, "task": model.task, "source": str(weights.resolve()), "opset": opset}
+    ckpt = getattr(model, "ckpt", None) or {}
+    if ckpt:
+        targs = ckpt.get("train_args") or {}
+        meta["checkpoint"] = {"epoch": ckpt.get("epoch"), "date": ckpt.get("date"),
+                              "train_args": {k: targs.get(k) for k in ("model", "epochs", "imgsz", "batch", "seed")}}
     atomic_write_bytes(out, tmp.read_bytes())
+    if tmp.resolve() != out.resolve():
+        tmp.unlink()
     det = OnnxDetector(out, names=names, imgsz=size, task=model.task)
     report = {"images": [], "max_box_px": 0.0, "max_score": 0.0, "unmatched": 0}
     for s in samples or []:
@@ -260,6 +267,7 @@ def export_onnx(
             j = int(d.argmin())
             worst_px = max(worst_px, float(d[j]))
             worst_s = max(worst_s, float(abs(od.scores[same][j] - sc)))
+        unmatched += abs(len(od.scores) - len(tb))  # extra or missing ONNX boxes
         report["images"].append({"image": str(s), "torch": len(tb), "onnx": len(od.scores),
                                  "max_box_px": worst_px, "max_score": worst_s, "unmatched": unmatched})
         report["max_box_px"] = max(report["max_box_px"], worst_px)

@@ -67,3 +67,4 @@ def clipper_offsets(params: CladParameters, shifted: bool) -> np.ndarray:
     c[0] += 0.01 * p
     c[-1] -= 0.01 * p
     return c
+

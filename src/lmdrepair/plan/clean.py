@@ -16,6 +16,8 @@ class CleanReport:
     non_finite: int
     duplicates: int
     outliers: int
+    median_spacing_mm: float = float("nan")
+    """median distance from a kept point to its nearest neighbour"""
 
     @property
     def kept(self) -> int:
@@ -46,12 +48,16 @@ def clean_point_cloud(points: np.ndarray, neighbours: int = 8, std_ratio: float 
     n_dup = len(pts) - len(keep)
     pts = pts[keep]
     n_out = 0
+    spacing = float("nan")
     k = min(neighbours, len(pts) - 1)
-    if k >= 2 and len(pts) > 3 * k:
+    if k >= 1 and len(pts) >= 2:
         dist, _ = cKDTree(pts).query(pts, k=k + 1, workers=-1)
-        mean_d = dist[:, 1:].mean(axis=1)
-        limit = max(mean_d.mean() + std_ratio * mean_d.std(), 2.0 * float(np.median(mean_d)))
-        inlier = mean_d <= limit
+        inlier = np.ones(len(pts), bool)
+        if k >= 2 and len(pts) > 3 * k:
+            mean_d = dist[:, 1:].mean(axis=1)
+            limit = max(mean_d.mean() + std_ratio * mean_d.std(), 2.0 * float(np.median(mean_d)))
+            inlier = mean_d <= limit
         n_out = int((~inlier).sum())
         pts = pts[inlier]
-    return pts, CleanReport(n_in, int((~finite).sum()), int(n_dup), n_out)
+        spacing = float(np.median(dist[inlier, 1]))
+    return pts, CleanReport(n_in, int((~finite).sum()), int(n_dup), n_out, spacing)

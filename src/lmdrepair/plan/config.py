@@ -40,6 +40,8 @@ class RepairConfig(BaseModel):
     path_segment_min_mm: float = Field(3.0, gt=0, description="minimum interpolation interval, mm")
     path_segment_max_mm: float = Field(6.0, gt=0, description="maximum interpolation interval (defocus bound), mm")
     min_clad_length_mm: float = Field(2.0, ge=0, description="paths shorter than this are dropped, mm")
+    contour_clads: bool = Field(True, description="add one clad around each layer's edge (0.4 clad widths "
+                                                   "inside it) so the edge band between path ends is covered")
     surface_side: SurfaceSide = Field(SurfaceSide.external,
                                       description="external: bottom-up build; internal: top-down")
     processing_system: ProcessingSystem = Field(ProcessingSystem.CYL, description="CYL, SPH or CART")

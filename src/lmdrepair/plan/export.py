@@ -49,7 +49,9 @@ def plan_summary(plan: RepairPlan) -> dict:
             "mesh_faces": int(len(plan.layers[lp.index - 1].faces)),
             "raw_path_points": lp.raw_points,
             "paths": lp.paths,
+            "contour_paths": lp.contour_paths,
             "points": lp.points,
+            "bead_coverage": round(lp.bead_coverage, 5),
         }
         for lp in plan.layer_plans
     ]

@@ -17,15 +17,20 @@ def delaunay_uv(uv: np.ndarray) -> np.ndarray:
     uv = np.asarray(uv, dtype=float)
     if len(uv) < 3:
         raise InputError(f"need at least 3 points to mesh the damage, got {len(uv)}")
-    span = uv.max(axis=0) - uv.min(axis=0)
+    span = float((uv.max(axis=0) - uv.min(axis=0)).max())
+    # Scan grids are cocircular everywhere, which makes qhull ~4x slower; a
+    # seeded jitter far below any measurement resolution picks the diagonals.
+    jitter = np.random.default_rng(0).uniform(-1.0, 1.0, uv.shape) * (1e-9 * max(span, 1.0))
     try:
-        tri = Delaunay(uv)
+        tri = Delaunay(uv + jitter)
     except (QhullError, ValueError):
         raise InputError("points are collinear (or coincident) in the unwrapped plane: no surface to mesh") from None
     faces = tri.simplices.astype(np.int64)
     area2 = _signed_area2(uv, faces)
     faces[area2 < 0] = faces[area2 < 0][:, [0, 2, 1]]
-    keep = np.abs(area2) > 1e-12 * max(float(span.max()), 1.0) ** 2
+    # Drop needles (the jitter can turn collinear hull points into them).
+    longest = face_edge_lengths(uv, faces).max(axis=1)
+    keep = np.abs(area2) > 1e-6 * longest ** 2
     if not keep.any():
         raise InputError("points are collinear in the unwrapped plane: no surface to mesh")
     return faces[keep]
@@ -74,3 +79,4 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     ok = norm > 0
     out[ok] = acc[ok] / norm[ok, None]
     return out
+

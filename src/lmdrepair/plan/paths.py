@@ -21,7 +21,8 @@ class PathSet:
         points: ``(M, 3)`` (u, v, h) mm, path after path.
         normals: ``(M, 3)`` unit normals.
         ptr: ``(P + 1,)`` path ``i`` is ``points[ptr[i]:ptr[i+1]]``.
-        clipper: ``(P,)`` index of the clipper plane each path came from.
+        clipper: ``(P,)`` position (mm along the pitch direction) of the
+            clipper plane each path came from; NaN for contour paths.
     """
 
     points: np.ndarray
@@ -35,7 +36,29 @@ class PathSet:
 
     @staticmethod
     def empty() -> "PathSet":
-        return PathSet(np.empty((0, 3)), np.empty((0, 3)), np.zeros(1, np.int64), np.empty(0, np.int64))
+        return PathSet(np.empty((0, 3)), np.empty((0, 3)), np.zeros(1, np.int64), np.empty(0))
+
+    def polylines_uv(self) -> list[np.ndarray]:
+        """Each path's ``(n, 2)`` (u, v) points."""
+        return [self.points[a:b, :2] for a, b in zip(self.ptr[:-1], self.ptr[1:])]
+
+    @staticmethod
+    def concat(*sets: "PathSet") -> "PathSet":
+        """Paths of all sets, in order."""
+        sets = [s for s in sets if s.n_paths]
+        if not sets:
+            return PathSet.empty()
+        sizes = np.concatenate([np.diff(s.ptr) for s in sets])
+        return PathSet(np.concatenate([s.points for s in sets]), np.concatenate([s.normals for s in sets]),
+                       np.concatenate([[0], np.cumsum(sizes)]), np.concatenate([s.clipper for s in sets]))
+
+    def subset(self, keep: np.ndarray) -> "PathSet":
+        """The paths where ``keep`` (``(P,)`` bool) is true."""
+        idx = np.flatnonzero(keep)
+        sizes = self.ptr[idx + 1] - self.ptr[idx]
+        rows = np.repeat(self.ptr[idx], sizes) + (np.arange(sizes.sum()) - np.repeat(np.cumsum(sizes) - sizes, sizes))
+        return PathSet(self.points[rows], self.normals[rows], np.concatenate([[0], np.cumsum(sizes)]),
+                       self.clipper[idx])
 
 
 def intersect_clippers(vertices: np.ndarray, faces: np.ndarray, vertex_normals: np.ndarray,
@@ -109,4 +132,4 @@ def intersect_clippers(vertices: np.ndarray, faces: np.ndarray, vertex_normals: 
     order = np.lexsort((along, path_of_node))
     sizes = np.bincount(path_of_node, minlength=n_comp)
     ptr = np.concatenate([[0], np.cumsum(sizes)])
-    return PathSet(node_pts[order], node_nrm[order], ptr, comp_plane[comp_order])
+    return PathSet(node_pts[order], node_nrm[order], ptr, offsets[comp_plane[comp_order]])

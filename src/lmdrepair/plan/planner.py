@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from lmdrepair.plan.clad import CladParameters, clad_parameters, cladding_edge, 
     layer_orientation_deg
 from lmdrepair.plan.clean import CleanReport, clean_point_cloud
 from lmdrepair.plan.config import RepairConfig, SurfaceSide
+from lmdrepair.plan.contour import DamageField, RegionRaster, bead_coverage, contour_paths, fill_clads
 from lmdrepair.plan.interpolate import path_tangents, point_codes, resample_paths
 from lmdrepair.plan.layers import LayerSurface, layer_count, mesh_edges, slice_layer
 from lmdrepair.plan.mesh import auto_edge_limit, delaunay_uv, prune_long_edges
@@ -41,6 +42,9 @@ class LayerPlan:
     raw_points: int
     paths: int
     points: int
+    contour_paths: int = 0
+    bead_coverage: float = float("nan")
+    """fraction of the layer region within half a clad width of a path"""
 
 
 @dataclass(frozen=True)
@@ -144,28 +148,37 @@ def _unwrapping(xyz: np.ndarray, cfg: RepairConfig) -> tuple[Unwrapping, float]:
                       theta0_rad=theta0, side=side), target
 
 
-def _mesh(uvh: np.ndarray, cfg: RepairConfig, unwrapping: Unwrapping) -> tuple[np.ndarray, np.ndarray, float, bool]:
-    """Triangulate the unwrapped cloud; close the seam of a full-circumference scan."""
-    faces = delaunay_uv(uvh[:, :2])
-    limit = cfg.mesh_max_edge_mm or auto_edge_limit(uvh[:, :2], faces, cfg.mesh_edge_factor)
-    full = False
+# Median Delaunay edge over median nearest-neighbour distance: about 2.2 for
+# uniform random points, 2.4 for the 5.9 x 2.5 mm ring scan grid.
+EDGE_PER_SPACING = 2.3
+
+
+def _mesh(uvh: np.ndarray, cfg: RepairConfig, unwrapping: Unwrapping, spacing_mm: float
+          ) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """Triangulate the unwrapped cloud; close the seam of a full-circumference scan.
+
+    A scan is taken as a full ring when the angular gap at the seam is no
+    wider than the longest edge the mesh keeps; then the first points are
+    repeated one turn on so the mesh closes over the seam.
+    """
+    n_cloud = len(uvh)
     if unwrapping.system is not ProcessingSystem.CART:
         circumference = 2 * np.pi * unwrapping.r_ref_mm
         u = uvh[:, 0] * unwrapping.side
         gap = circumference - (u.max() - u.min())
-        if gap <= limit:
-            # Full ring: repeat the first column one turn on, so the mesh closes
-            # over the seam instead of leaving a strip unbuilt.
-            full = True
-            first = u < u.min() + 0.5 * gap
-            pad = uvh[first].copy()
+        expected_limit = cfg.mesh_max_edge_mm or cfg.mesh_edge_factor * EDGE_PER_SPACING * spacing_mm
+        if gap <= expected_limit:
+            pad = uvh[u < u.min() + 0.5 * gap].copy()
             pad[:, 0] += unwrapping.side * circumference
             uvh = np.concatenate([uvh, pad])
-            faces = delaunay_uv(uvh[:, :2])
+    faces = delaunay_uv(uvh[:, :2])
+    limit = cfg.mesh_max_edge_mm or auto_edge_limit(uvh[:, :2], faces, cfg.mesh_edge_factor)
     faces = prune_long_edges(uvh[:, :2], faces, limit)
     if len(faces) == 0:
         raise InputError(f"no mesh triangle has all edges under {limit:.3g} mm: the cloud is too sparse "
                          f"(set mesh_max_edge_mm)")
+    seam = faces >= n_cloud
+    full = bool((seam.any(axis=1) & ~seam.all(axis=1)).any())
     return uvh, faces, limit, full
 
 
@@ -197,13 +210,18 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
         raise InputError(f"no damage below the build target: the cloud lies within {max(edge, 0):.3g} mm of "
                          f"{target:g} mm (min_build_height_mm = {cfg.min_build_height_mm:g})")
     report("meshing", 0.05)
-    mesh_v, mesh_f, limit, full = _mesh(uvh, cfg, unwrapping)
+    mesh_v, mesh_f, limit, full = _mesh(uvh, cfg, unwrapping, clean.median_spacing_mm)
     n_layers, thickness = layer_count(edge, cfg.clad_height_mm)
     levels = h_min + thickness * np.arange(n_layers + 1)
     levels[-1] = h_target
     used = np.unique(mesh_f)
     s0, s1 = cladding_edge(mesh_v[used], cfg.clad_orientation_deg)
     clad = clad_parameters(s0, s1 - s0, cfg.max_pitch_mm, cfg.clad_width_mm, cfg.clad_orientation_deg)
+
+    width = cfg.clad_width_mm
+    field = DamageField.build(mesh_v, mesh_f)
+    period = 2 * np.pi * unwrapping.r_ref_mm if full else None
+    raster = RegionRaster.build(field, mesh_v[used], min(width / 8, cfg.max_pitch_mm / 4), period)
 
     layers: list[LayerSurface] = []
     plans: list[LayerPlan] = []
@@ -212,21 +230,36 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     edges = mesh_edges(mesh_f, len(mesh_v))
     for k in range(1, n_layers + 1):
         report(f"layer {k}/{n_layers}", 0.1 + 0.85 * (k - 1) / n_layers)
-        layer = slice_layer(mesh_v, mesh_f, edges, float(levels[k - 1]), float(levels[k]), k)
+        lo, hi = float(levels[k - 1]), float(levels[k])
+        layer = slice_layer(mesh_v, mesh_f, edges, lo, hi, k)
         layers.append(layer)
         alpha = layer_orientation_deg(cfg.clad_orientation_deg, k, cfg.cross_hatching)
         if len(layer.faces) == 0:
-            plans.append(LayerPlan(k, clad_parameters(0.0, 0.0, cfg.max_pitch_mm, cfg.clad_width_mm, alpha),
+            plans.append(LayerPlan(k, clad_parameters(0.0, 0.0, cfg.max_pitch_mm, width, alpha),
                                    False, np.empty(0), 0, 0, 0))
             continue
         ls0, ls1 = cladding_edge(layer.vertices, alpha)
-        lclad = clad_parameters(ls0, ls1 - ls0, cfg.max_pitch_mm, cfg.clad_width_mm, alpha)
+        lclad = clad_parameters(ls0, ls1 - ls0, cfg.max_pitch_mm, width, alpha)
         shifted = cfg.layer_offset == 0.5 and k % 2 == 0
         offsets = clipper_offsets(lclad, shifted)
         raw = intersect_clippers(layer.vertices, layer.faces, layer.vertex_normals, alpha, offsets)
-        paths, _ = resample_paths(raw, cfg.path_segment_max_mm, cfg.min_clad_length_mm)
-        raw_total += len(raw.points)
-        plans.append(LayerPlan(k, lclad, shifted, offsets, len(raw.points), paths.n_paths, len(paths.points)))
+        hatch, _ = resample_paths(raw, cfg.path_segment_max_mm, cfg.min_clad_length_mm)
+        contour = PathSet.empty()
+        if cfg.contour_clads:
+            contour, _ = resample_paths(contour_paths(field, raster, lo, hi, width),
+                                        cfg.path_segment_max_mm, cfg.min_clad_length_mm)
+            if contour.n_paths:  # back onto the substrate after linear resampling
+                h, n = field.substrate(contour.points[:, :2], lo)
+                contour = replace(contour, points=np.column_stack([contour.points[:, :2], h]), normals=n)
+        paths = PathSet.concat(contour, hatch)
+        raw_fill = fill_clads(raster, hi, paths.polylines_uv(), width, alpha, layer.vertices, layer.faces,
+                              layer.vertex_normals)
+        fill, _ = resample_paths(raw_fill, cfg.path_segment_max_mm, min(cfg.min_clad_length_mm, 0.5 * width))
+        paths = PathSet.concat(paths, fill)
+        raw_total += len(raw.points) + len(raw_fill.points)
+        coverage = bead_coverage(raster, hi, paths.polylines_uv(), width)
+        plans.append(LayerPlan(k, lclad, shifted, offsets, len(raw.points), paths.n_paths, len(paths.points),
+                               contour.n_paths, coverage))
         if paths.n_paths:
             chunks.append((k, layer, paths))
     report("robot poses", 0.95)

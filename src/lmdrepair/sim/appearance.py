@@ -96,7 +96,7 @@ class SurfaceAppearance:
         a = np.clip(f - i, 0.0, 1.0)
         return self.marks[i] * (1 - a) + self.marks[i + 1] * a
 
-    def shade_terms(self, theta_rad: np.ndarray, z_mm: np.ndarray
+    def shade_terms(self, theta_rad: np.ndarray, z_mm: np.ndarray, fields=None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
         """Surface look at points ``(theta rad, z mm)`` (1-D arrays).
 
@@ -118,7 +118,7 @@ class SurfaceAppearance:
         oxide = None
         near = None
         if self.part.features:
-            depth, s, which = self.part.depth_rad(theta, z, with_s=True)
+            depth, s, which = fields if fields is not None else self.part.depth_rad(theta, z, with_s=True)
             near = which >= 0
             if near.any():
                 idx = np.nonzero(near)[0]
@@ -132,11 +132,12 @@ class SurfaceAppearance:
                 uoff = np.array([lk["u_off"] for lk in looks], np.float32)[w]
                 dmax = np.array([f.max_depth() for f in self.part.features], np.float32)[w]
                 inside = np.clip(depth[idx].astype(np.float32) / dmax, 0, 1)
-                wobble = self.coarse(u[idx] + uoff, z[idx] * 1.3)
+                zflip = np.float32(self.part.length_mm) - z[idx]
+                wobble = self.coarse(u[idx] * 2.0 + uoff, zflip)
                 s_eff = ss * (1.0 + 0.08 * wobble)
                 core = np.clip((1.05 - s_eff) / 0.25, 0, 1)
                 core = core * core * (3 - 2 * core)
-                rough = self.fine(u[idx] * 2.7 + uoff, z[idx] * 2.7)
+                rough = self.fine(u[idx] + uoff, zflip)
                 a = alb[idx] * (1.0 - dark * (0.5 * core + 0.5 * inside))
                 a = a * (1.0 + np.float32(c.defect_roughness) * core * rough)
                 ox = rimk * np.exp(-((s_eff - rpos) / rwid) ** 2) * (0.7 + 0.3 * wobble)

@@ -83,7 +83,7 @@ class AppearanceConfig(_Model):
 
     seed: int = Field(0, description="texture seed")
     base_albedo: float = Field(0.55, gt=0, le=1, description="mean grey level of the bare metal (0..1)")
-    turning_marks: float = Field(0.18, ge=0, le=1, description="contrast of turning marks along theta")
+    turning_marks: float = Field(0.12, ge=0, le=1, description="contrast of turning marks along theta")
     fine_noise: float = Field(0.10, ge=0, le=1, description="contrast of fine grain noise")
     coarse_noise: float = Field(0.08, ge=0, le=1, description="contrast of slow blotches")
     specular: float = Field(0.35, ge=0, le=2, description="strength of the specular sheen")

@@ -285,6 +285,19 @@ class PitBandFeature(Feature):
         self._tree = cKDTree(np.column_stack([self.pit_u, self.pit_z - self._zoff]), boxsize=self._box)
         self.z_min = float(np.min(self.pit_z - self.pit_r))
         self.z_max = float(np.max(self.pit_z + self.pit_r))
+        # occupancy grid: cells within 1.6 pit radii of a pit (where s < 1.6 is possible)
+        self._cell = max(0.25 * float(self.pit_r.min()), 0.05)
+        self._occ_z0 = self.z_min - 2 * rmax
+        nzc = int(math.ceil((self.z_max - self.z_min + 4 * rmax) / self._cell)) + 1
+        self._occ_nu = int(math.ceil(circ / self._cell))
+        occ = np.zeros((nzc, self._occ_nu), bool)
+        for u, z, r in zip(self.pit_u, self.pit_z, self.pit_r):
+            reach = 1.6 * r + 1.5 * self._cell
+            ju = np.arange(int(math.floor((u - reach) / self._cell)), int(math.ceil((u + reach) / self._cell)) + 1)
+            jz = np.arange(max(int(math.floor((z - reach - self._occ_z0) / self._cell)), 0),
+                           min(int(math.ceil((z + reach - self._occ_z0) / self._cell)) + 1, nzc))
+            occ[np.ix_(jz, np.mod(ju, self._occ_nu))] = True
+        self._occ = occ
         if full:
             self.theta_c, self.half_theta = math.pi, math.pi
         else:
@@ -309,12 +322,28 @@ class PitBandFeature(Feature):
         rows = np.arange(len(j))
         return s_all[rows, j].reshape(theta.shape), idx[rows, j].reshape(theta.shape)
 
-    def s_field(self, theta, z):
-        return self._nearest(theta, z)[0]
+    def _near_mask(self, theta, z):
+        ju = np.mod(np.floor(np.mod(theta, TWO_PI) * self.R / self._cell).astype(np.int64), self._occ_nu)
+        jz = np.floor((z - self._occ_z0) / self._cell).astype(np.int64)
+        okz = (jz >= 0) & (jz < self._occ.shape[0])
+        m = np.zeros(np.shape(theta), bool)
+        m[okz] = self._occ[jz[okz], ju[okz]]
+        return m
 
     def depth_s(self, theta, z):
-        s, i = self._nearest(theta, z)
-        return self.pit_d[i] * profile_value(self.profile, s), s
+        theta = np.asarray(theta, float)
+        z = np.asarray(z, float)
+        s = np.full(theta.shape, np.inf)
+        d = np.zeros(theta.shape)
+        m = self._near_mask(theta, z)
+        if m.any():
+            sm, i = self._nearest(theta[m], z[m])
+            s[m] = sm
+            d[m] = self.pit_d[i] * profile_value(self.profile, sm)
+        return d, s
+
+    def s_field(self, theta, z):
+        return self.depth_s(theta, z)[1]
 
     def area_mm2(self):
         return float(np.sum(math.pi * self.pit_r ** 2))
@@ -379,26 +408,29 @@ class Workpiece:
         theta = np.asarray(theta_rad, dtype=float)
         z = np.asarray(z_mm, dtype=float)
         theta, z = np.broadcast_arrays(theta, z)
+        shape = theta.shape
+        theta, z = theta.ravel(), z.ravel()
         depth = np.zeros(theta.shape)
         s_min = np.full(theta.shape, np.inf) if with_s else None
         which = np.full(theta.shape, -1, dtype=np.int32) if with_s else None
         for f in self.features:
-            m = f.in_bbox(theta, z, margin_mm=_rim_margin(f) if with_s else 0.0)
-            if not m.any():
+            margin = _rim_margin(f) if with_s else 0.0
+            ii = np.flatnonzero((z >= f.z_min - margin) & (z <= f.z_max + margin))
+            if ii.size and not f.full_circumference:
+                dth = np.abs(wrap_angle_rad(theta[ii] - f.theta_c))
+                ii = ii[dth <= f.half_theta + margin / self.radius_mm]
+            if ii.size == 0:
                 continue
-            d, s = f.depth_s(theta[m], z[m])
-            depth[m] = np.maximum(depth[m], d)
+            d, s = f.depth_s(theta[ii], z[ii])
+            depth[ii] = np.maximum(depth[ii], d)
             if with_s:
-                better = s < s_min[m]
-                sm = s_min[m]
-                wm = which[m]
-                sm[better] = s[better]
-                wm[better] = f.index
-                s_min[m] = sm
-                which[m] = wm
+                better = s < s_min[ii]
+                jj = ii[better]
+                s_min[jj] = s[better]
+                which[jj] = f.index
         if with_s:
-            return depth, s_min, which
-        return depth
+            return depth.reshape(shape), s_min.reshape(shape), which.reshape(shape)
+        return depth.reshape(shape)
 
     def radius_at(self, theta_deg, z_mm) -> np.ndarray:
         """Surface radius ``r(theta, z)`` in mm (theta in degrees)."""

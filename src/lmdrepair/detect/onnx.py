@@ -1,0 +1,329 @@
+"""YOLO inference with onnxruntime alone: letterbox, decode, numpy NMS, masks → polygons.
+
+Models are ultralytics ONNX exports (``nms=False``):
+
+* detection: one output ``(B, 4 + nc, A)`` — per anchor ``xc yc w h`` in input pixels
+  followed by ``nc`` class probabilities (already sigmoid);
+* segmentation: ``(B, 4 + nc + nm, A)`` plus prototypes ``(B, nm, H/4, W/4)``; a mask
+  is ``sigmoid(coeffs @ protos) > 0.5`` cropped to its box.
+
+Image arrays are (H, W, 3) uint8 BGR (OpenCV order); all coordinates are pixels of the
+original image, ``x`` to the right, ``y`` down; boxes are ``x1 y1 x2 y2``.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lmdrepair.errors import InputError, ParameterError
+
+PAD_VALUE = 114
+MAX_WH = 7680.0  # class offset for class-aware NMS, as in ultralytics
+
+
+@dataclass
+class Detections:
+    """Detections in one image: ``boxes`` (N, 4) float64 px x1y1x2y2, ``scores`` (N,) float64,
+    ``classes`` (N,) int64, ``polygons`` per detection an (K, 2) float64 px array (the list is
+    empty when the model has no masks)."""
+
+    boxes: np.ndarray
+    scores: np.ndarray
+    classes: np.ndarray
+    polygons: list[np.ndarray] = field(default_factory=list)
+    masks: np.ndarray | None = None  # (N, H, W) bool, only when asked for
+
+    @staticmethod
+    def empty() -> "Detections":
+        """No detections."""
+        return Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0, np.int64), [])
+
+    def __len__(self) -> int:
+        return len(self.scores)
+
+    def take(self, idx: np.ndarray) -> "Detections":
+        """Subset by integer index array."""
+        idx = np.asarray(idx, np.int64)
+        polys = [self.polygons[i] for i in idx] if self.polygons else []
+        masks = self.masks[idx] if self.masks is not None else None
+        return Detections(self.boxes[idx], self.scores[idx], self.classes[idx], polys, masks)
+
+    def to_json(self, names: list[str]) -> list[dict]:
+        """List of ``{"class", "class_id", "score", "box": [x1, y1, x2, y2], "polygon"?}`` (px, 2 decimals)."""
+        out = []
+        for i in range(len(self)):
+            d = {
+                "class": names[int(self.classes[i])] if int(self.classes[i]) < len(names) else str(int(self.classes[i])),
+                "class_id": int(self.classes[i]),
+                "score": round(float(self.scores[i]), 4),
+                "box": [round(float(v), 2) for v in self.boxes[i]],
+            }
+            if self.polygons and len(self.polygons[i]):
+                d["polygon"] = [[round(float(x), 1), round(float(y), 1)] for x, y in self.polygons[i]]
+            out.append(d)
+        return out
+
+
+# ---------------------------------------------------------------- geometry helpers
+
+
+def letterbox(img: np.ndarray, size: int) -> tuple[np.ndarray, tuple[float, float], tuple[int, int]]:
+    """Resize keeping aspect ratio and pad to ``size``×``size`` with grey 114 (ultralytics' LetterBox).
+
+    Returns ``(padded (size, size, 3) uint8, (gain_x, gain_y), (pad_x, pad_y))``; an original
+    pixel coordinate ``x`` maps to ``x * gain_x + pad_x``.
+    """
+    import cv2
+
+    h, w = img.shape[:2]
+    r = min(size / h, size / w)
+    nw, nh = max(round(w * r), 1), max(round(h * r), 1)
+    dw, dh = (size - nw) / 2, (size - nh) / 2
+    top, bottom = round(dh - 0.1), round(dh + 0.1)
+    left, right = round(dw - 0.1), round(dw + 0.1)
+    if (w, h) != (nw, nh):
+        img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    img = cv2.copyMakeBorder(img, top, bottom, left, right, cv2.BORDER_CONSTANT, value=(PAD_VALUE,) * 3)
+    return img, (nw / w, nh / h), (left, top)
+
+
+def to_blob(imgs: list[np.ndarray]) -> np.ndarray:
+    """Letterboxed BGR uint8 images → (B, 3, H, W) float32 RGB in [0, 1]."""
+    a = np.stack(imgs)[..., ::-1].transpose(0, 3, 1, 2)
+    return np.ascontiguousarray(a, dtype=np.float32) / np.float32(255.0)
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """IoU matrix (N, M) of boxes a (N, 4) and b (M, 4), x1y1x2y2."""
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.clip(rb - lt, 0, None).prod(2)
+    area_a = np.clip(a[:, 2:] - a[:, :2], 0, None).prod(1)
+    area_b = np.clip(b[:, 2:] - b[:, :2], 0, None).prod(1)
+    return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-12)
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
+    """Greedy non-maximum suppression → kept indices (K,) int64, by decreasing score.
+
+    Ties in score are broken by index (stable sort), so results are deterministic.
+    """
+    order = np.argsort(-scores, kind="stable")
+    boxes = boxes[order]
+    keep = []
+    alive = np.ones(len(order), bool)
+    # blockwise: the IoU row of a kept box suppresses all later ones
+    for i in range(len(order)):
+        if not alive[i]:
+            continue
+        keep.append(i)
+        if i + 1 < len(order):
+            ov = box_iou(boxes[i : i + 1], boxes[i + 1 :])[0]
+            alive[i + 1 :] &= ov <= iou
+    return order[np.asarray(keep, np.int64)]
+
+
+def mask_to_polygon(mask: np.ndarray) -> np.ndarray:
+    """Binary mask (H, W) → outer contour (K, 2) float64 px of its largest blob ((0, 2) if none)."""
+    import cv2
+
+    cnts, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not cnts:
+        return np.zeros((0, 2))
+    c = max(cnts, key=cv2.contourArea)
+    return c.reshape(-1, 2).astype(np.float64)
+
+
+# ---------------------------------------------------------------- decoding
+
+
+def decode(
+    pred: np.ndarray, nc: int, conf: float = 0.25, iou: float = 0.7, max_det: int = 300, max_nms: int = 30000,
+    agnostic: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Raw YOLO output of one image (4 + nc + nm, A) → kept detections in input-pixel coordinates.
+
+    Returns ``boxes (K, 4) x1y1x2y2, scores (K,), classes (K,) int64, mask coeffs (K, nm)``.
+    Mirrors ultralytics' ``non_max_suppression`` (best class per anchor, class-aware NMS).
+    """
+    p = pred.T.astype(np.float64)  # (A, C)
+    cls_scores = p[:, 4 : 4 + nc]
+    cls = cls_scores.argmax(1)
+    score = cls_scores[np.arange(len(p)), cls]
+    m = score > conf
+    p, cls, score = p[m], cls[m], score[m]
+    if len(score) > max_nms:
+        top = np.argsort(-score, kind="stable")[:max_nms]
+        p, cls, score = p[top], cls[top], score[top]
+    xy, wh = p[:, :2], p[:, 2:4]
+    boxes = np.concatenate([xy - wh / 2, xy + wh / 2], 1)
+    off = 0.0 if agnostic else cls[:, None] * MAX_WH
+    keep = nms(boxes + off, score, iou)[:max_det]
+    return boxes[keep], score[keep], cls[keep].astype(np.int64), p[keep, 4 + nc :]
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def masks_from_protos(
+    coeffs: np.ndarray, protos: np.ndarray, boxes: np.ndarray, input_hw: tuple[int, int],
+    gain: tuple[float, float], pad: tuple[int, int], orig_hw: tuple[int, int],
+) -> np.ndarray:
+    """Mask coefficients (K, nm) × prototypes (nm, mh, mw) → binary masks (K, oh, ow) bool of the original image.
+
+    The logits are upsampled bilinearly to the letterboxed input, cut to its unpadded
+    area, resized to the original image and cropped to each box (``boxes`` (K, 4) in
+    original pixels; pixel column ``c`` is inside when ``x1 <= c < x2``).
+    """
+    import cv2
+
+    nm, mh, mw = protos.shape
+    H, W = input_hw
+    oh, ow = orig_hw
+    out = np.zeros((len(coeffs), oh, ow), bool)
+    if len(coeffs) == 0:
+        return out
+    logits = (coeffs @ protos.reshape(nm, -1).astype(np.float64)).reshape(-1, mh, mw)
+    x0, y0 = pad
+    x1, y1 = x0 + round(ow * gain[0]), y0 + round(oh * gain[1])
+    cols, rows = np.arange(ow), np.arange(oh)
+    for k in range(len(coeffs)):
+        up = cv2.resize(logits[k].astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)[y0:y1, x0:x1]
+        if up.shape[:2] != (oh, ow):
+            up = cv2.resize(up, (ow, oh), interpolation=cv2.INTER_LINEAR)
+        bx = boxes[k]
+        inside = ((rows >= bx[1]) & (rows < bx[3]))[:, None] & ((cols >= bx[0]) & (cols < bx[2]))[None, :]
+        out[k] = (up > 0.0) & inside  # sigmoid > 0.5
+    return out
+
+
+# ---------------------------------------------------------------- the detector
+
+
+class OnnxDetector:
+    """A YOLO detector/segmenter exported to ONNX, run with onnxruntime on the CPU.
+
+    ``names``/``imgsz``/``task`` come from the arguments, else ``<model>.json`` beside the
+    file, else the ONNX metadata that ultralytics writes. ``threads``: intra-op threads
+    (default: ``LMD_THREADS`` or 2).
+    """
+
+    def __init__(self, path: str | Path, names: list[str] | None = None, imgsz: int | None = None,
+                 task: str | None = None, threads: int | None = None):
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError(f"{self.path}: no such model file")
+        opts = ort.SessionOptions()
+        n = threads or int(os.environ.get("LMD_THREADS", "0")) or 2
+        opts.intra_op_num_threads = n
+        opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(str(self.path), sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types
+            msg = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+            raise InputError(f"{self.path}: not a loadable ONNX model ({msg})") from None
+        meta = self._metadata()
+        inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
+        if len(inputs) != 1 or len(inputs[0].shape) != 4 or len(outputs) not in (1, 2):
+            raise InputError(f"{self.path}: not a YOLO detector (expects one image input and 1-2 outputs)")
+        out0 = outputs[0].shape
+        if len(out0) != 3:
+            raise InputError(f"{self.path}: not a YOLO detector (first output has shape {out0}, expected (B, 4+nc, A))")
+        self.input_name = inputs[0].name
+        self.names = list(names or meta.get("names") or [])
+        self.task = task or meta.get("task") or ("segment" if len(outputs) == 2 else "detect")
+        size = imgsz or meta.get("imgsz")
+        if size is None:
+            dims = [d for d in inputs[0].shape[2:] if isinstance(d, int)]
+            size = dims[0] if dims else None
+        if not size:
+            raise InputError(f"{self.path}: model size unknown (no metadata, dynamic input); give imgsz")
+        self.imgsz = int(size[0] if isinstance(size, (list, tuple)) else size)
+        ch = out0[1]
+        self.nm = 0
+        if len(outputs) == 2:
+            pshape = outputs[1].shape
+            if len(pshape) != 4:
+                raise InputError(f"{self.path}: not a YOLO segmenter (second output has shape {pshape})")
+            self.nm = int(pshape[1]) if isinstance(pshape[1], int) else 32
+        if not self.names:
+            if not isinstance(ch, int):
+                raise InputError(f"{self.path}: class names unknown (no metadata); give names")
+            self.names = [str(i) for i in range(ch - 4 - self.nm)]
+        self.nc = len(self.names)
+        if isinstance(ch, int) and ch != 4 + self.nc + self.nm:
+            raise InputError(f"{self.path}: not a YOLO detector for {self.nc} classes (output has {ch} channels)")
+        fixed = inputs[0].shape[0]
+        self.max_batch = fixed if isinstance(fixed, int) else 64
+
+    def _metadata(self) -> dict:
+        meta: dict = {}
+        side = self.path.with_suffix(".json")
+        if side.is_file():
+            try:
+                meta.update(json.loads(side.read_text()))
+            except json.JSONDecodeError:
+                raise InputError(f"{side}: garbled model metadata JSON") from None
+        custom = self.session.get_modelmeta().custom_metadata_map
+        for key in ("names", "imgsz", "task"):
+            if key in meta or key not in custom:
+                continue
+            try:
+                val = ast.literal_eval(custom[key])
+            except (ValueError, SyntaxError):
+                val = custom[key]
+            if key == "names" and isinstance(val, dict):
+                val = [val[k] for k in sorted(val)]
+            meta[key] = val
+        return meta
+
+    # -- running
+
+    def run_blob(self, blob: np.ndarray) -> list[np.ndarray]:
+        """Run the network on a (B, 3, S, S) float32 batch; returns the raw outputs."""
+        outs = []
+        for i in range(0, len(blob), self.max_batch):
+            outs.append(self.session.run(None, {self.input_name: blob[i : i + self.max_batch]}))
+        return [np.concatenate([o[k] for o in outs]) for k in range(len(outs[0]))]
+
+    def predict_batch(self, imgs: list[np.ndarray], conf: float = 0.25, iou: float = 0.7,
+                      max_det: int = 300, keep_masks: bool = False) -> list[Detections]:
+        """Detect in a list of (H, W, 3) uint8 BGR images of any size (each letterboxed to ``imgsz``).
+
+        Segmenters give each detection the outer polygon of its mask's largest blob; with
+        ``keep_masks`` the full (N, H, W) bool masks are kept in ``Detections.masks`` too.
+        """
+        if not 0 <= conf <= 1 or not 0 <= iou <= 1:
+            raise ParameterError(f"--conf {conf} / --iou {iou}: must lie in [0, 1]")
+        if not imgs:
+            return []
+        lb = [letterbox(im, self.imgsz) for im in imgs]
+        outs = self.run_blob(to_blob([b[0] for b in lb]))
+        result = []
+        for i, (im, (_, gain, pad)) in enumerate(zip(imgs, lb)):
+            boxes, scores, cls, coeffs = decode(outs[0][i], self.nc, conf, iou, max_det)
+            oh, ow = im.shape[:2]
+            boxes = (boxes - [pad[0], pad[1], pad[0], pad[1]]) / [gain[0], gain[1], gain[0], gain[1]]
+            boxes = np.clip(boxes, 0, [ow, oh, ow, oh])
+            polys: list[np.ndarray] = []
+            masks = None
+            if self.nm and len(outs) > 1:
+                masks = masks_from_protos(coeffs, outs[1][i], boxes, (self.imgsz, self.imgsz), gain, pad, (oh, ow))
+                polys = [mask_to_polygon(m) for m in masks]
+            result.append(Detections(boxes, scores, cls, polys, masks if keep_masks else None))
+        return result
+
+    def predict_image(self, img: np.ndarray, conf: float = 0.25, iou: float = 0.7, max_det: int = 300,
+                      keep_masks: bool = False) -> Detections:
+        """Detect in one image, letterboxed whole to ``imgsz`` (see :mod:`lmdrepair.detect.tiling` for big maps)."""
+        return self.predict_batch([img], conf, iou, max_det, keep_masks)[0]

@@ -1,0 +1,257 @@
+"""Contour clads and bead coverage on a raster of the damage region.
+
+Clads along parallel clipper planes leave small wedges uncovered where the
+region's edge runs oblique to them: each path stops where its plane leaves
+the region, and the boundary between two neighbouring ends is out of reach of
+both beads. One contour clad per layer, run around the region's edge offset
+inward by ``CONTOUR_OFFSET`` clad widths, covers that boundary band (the
+perimeter pass of DED slicers).
+
+The region is rasterised once per plan: every pixel centre gets the damaged
+surface height by linear interpolation on the damage mesh (NaN outside it),
+so layer ``k``'s region is simply ``h < H[k]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from matplotlib.tri import LinearTriInterpolator, Triangulation
+from scipy.spatial import cKDTree
+
+from lmdrepair.plan.mesh import vertex_normals
+from lmdrepair.plan.paths import PathSet
+
+CONTOUR_OFFSET = 0.4      # contour centre line distance from the region edge, in clad widths
+MAX_RASTER_PIXELS = 6_000_000
+
+
+@dataclass(frozen=True)
+class DamageField:
+    """Linear interpolation of the damaged surface (height and normal) over its mesh."""
+
+    triangulation: Triangulation
+    h: LinearTriInterpolator
+    normal: tuple[LinearTriInterpolator, LinearTriInterpolator, LinearTriInterpolator]
+
+    @staticmethod
+    def build(vertices: np.ndarray, faces: np.ndarray) -> "DamageField":
+        tri = Triangulation(vertices[:, 0], vertices[:, 1], triangles=faces)
+        finder = tri.get_trifinder()
+        vn = vertex_normals(vertices, faces)
+        interp = [LinearTriInterpolator(tri, vertices[:, 2], trifinder=finder)]
+        interp += [LinearTriInterpolator(tri, vn[:, i], trifinder=finder) for i in range(3)]
+        return DamageField(tri, interp[0], (interp[1], interp[2], interp[3]))
+
+    def height(self, uv: np.ndarray) -> np.ndarray:
+        """``(N,)`` damaged h at ``(N, 2)`` points; NaN outside the mesh."""
+        return np.ma.filled(self.h(uv[:, 0], uv[:, 1]).astype(float), np.nan)
+
+    def substrate(self, uv: np.ndarray, bottom_mm: float) -> tuple[np.ndarray, np.ndarray]:
+        """Layer substrate ``max(h, bottom)`` and its unit normal at ``(N, 2)`` points."""
+        h = self.height(uv)
+        n = np.column_stack([np.ma.filled(f(uv[:, 0], uv[:, 1]).astype(float), np.nan) for f in self.normal])
+        lifted = ~(h > bottom_mm)
+        n[lifted] = (0.0, 0.0, 1.0)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        return np.maximum(h, bottom_mm), n
+
+
+@dataclass(frozen=True)
+class RegionRaster:
+    """Damaged height sampled on a regular (u, v) grid; rows = v, columns = u."""
+
+    origin_uv: np.ndarray   # centre of pixel (0, 0), mm
+    res_mm: float
+    h: np.ndarray           # (rows, cols), NaN outside the damage mesh
+    period_px: int | None   # columns per full turn when the region wraps around
+
+    @staticmethod
+    def build(field: DamageField, vertices: np.ndarray, res_mm: float,
+              period_mm: float | None = None) -> "RegionRaster":
+        lo, hi = vertices[:, :2].min(axis=0), vertices[:, :2].max(axis=0)
+        span = np.maximum(hi - lo, res_mm)
+        res = max(res_mm, float(np.sqrt(span[0] * span[1] / MAX_RASTER_PIXELS)))
+        period_px = None
+        if period_mm is not None:
+            cols = max(int(np.ceil(period_mm / res)), 8)
+            res = period_mm / cols
+            period_px = cols
+        else:
+            cols = int(np.ceil(span[0] / res)) + 1
+        rows = int(np.ceil(span[1] / res)) + 1
+        u = lo[0] + res * np.arange(cols)
+        v = lo[1] + res * np.arange(rows)
+        gu, gv = np.meshgrid(u, v)
+        h = field.height(np.column_stack([gu.ravel(), gv.ravel()])).reshape(rows, cols)
+        return RegionRaster(lo.copy(), res, h, period_px)
+
+    def to_uv(self, px: np.ndarray) -> np.ndarray:
+        """``(N, 2)`` pixel (col, row) -> (u, v) mm."""
+        return self.origin_uv + self.res_mm * np.asarray(px, dtype=float)
+
+    def region(self, top_mm: float) -> np.ndarray:
+        """Boolean mask of layer region ``h < top``."""
+        with np.errstate(invalid="ignore"):
+            return self.h < top_mm
+
+    def inside_distance(self, mask: np.ndarray) -> np.ndarray:
+        """Distance (mm) from each region pixel to the nearest pixel outside the region."""
+        if self.period_px is None:
+            padded = np.pad(mask, 1).astype(np.uint8)
+            return cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * self.res_mm
+        c = mask.shape[1]
+        tiled = np.pad(np.tile(mask, (1, 3)), ((1, 1), (0, 0))).astype(np.uint8)
+        d = cv2.distanceTransform(tiled, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, c:2 * c]
+        return d * self.res_mm
+
+
+def contour_polylines(raster: RegionRaster, top_mm: float, offset_mm: float) -> list[np.ndarray]:
+    """Closed (or, across a ring's seam, open) ``(M, 2)`` uv polylines at ``offset_mm`` inside
+    the layer region's edge, counter-clockwise around material."""
+    mask = raster.region(top_mm)
+    if not mask.any():
+        return []
+    inner = (raster.inside_distance(mask) >= offset_mm).astype(np.uint8)
+    cols = inner.shape[1]
+    if raster.period_px is not None:
+        inner = np.tile(inner, (1, 3))
+    contours, _ = cv2.findContours(inner, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+    out = []
+    for c in contours:
+        c = cv2.approxPolyDP(c, 0.5, True)[:, 0, :].astype(float)
+        if len(c) < 3:
+            continue
+        c = np.vstack([c, c[:1]])
+        if raster.period_px is not None:
+            # keep the middle copy; cut where the loop leaves it
+            keep = (c[:, 0] >= cols) & (c[:, 0] < 2 * cols)
+            if not keep.any():
+                continue
+            c = c - [cols, 0]
+            for run in _runs(keep):
+                if len(run) >= 2:
+                    out.append(raster.to_uv(c[run]))
+            continue
+        out.append(raster.to_uv(c))
+    return out
+
+
+def _runs(mask: np.ndarray) -> list[np.ndarray]:
+    idx = np.flatnonzero(mask)
+    if len(idx) == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > 1) + 1
+    return np.split(idx, breaks)
+
+
+def contour_paths(field: DamageField, raster: RegionRaster, bottom_mm: float, top_mm: float,
+                  width_mm: float) -> PathSet:
+    """Contour clads of one layer on its substrate, as a PathSet (clipper index -1)."""
+    # traced pixel centres lie half a pixel further in than the threshold on average
+    lines = contour_polylines(raster, top_mm, CONTOUR_OFFSET * width_mm - 0.5 * raster.res_mm)
+    if not lines:
+        return PathSet.empty()
+    pts2 = np.concatenate(lines)
+    h, n = field.substrate(pts2, bottom_mm)
+    ok = np.isfinite(h)
+    sizes = np.array([len(c) for c in lines])
+    owner = np.repeat(np.arange(len(lines)), sizes)
+    # a contour vertex off the mesh (raster rounding at a mesh corner) is dropped
+    pts2, h, n, owner = pts2[ok], h[ok], n[ok], owner[ok]
+    sizes = np.bincount(owner, minlength=len(lines))
+    ptr = np.concatenate([[0], np.cumsum(sizes)])
+    return PathSet(np.column_stack([pts2, h]), n, ptr, np.full(len(lines), np.nan))
+
+
+def _dense(paths_uv: list[np.ndarray], step: float) -> np.ndarray:
+    dense = []
+    for q in paths_uv:
+        if len(q) == 1:
+            dense.append(q)
+            continue
+        seg = np.linalg.norm(np.diff(q, axis=0), axis=1)
+        n = np.maximum(1, np.ceil(seg / step).astype(int))
+        t = np.concatenate([np.arange(k) / k for k in n])
+        i = np.repeat(np.arange(len(seg)), n)
+        dense.append(q[i] + t[:, None] * (q[i + 1] - q[i]))
+        dense.append(q[-1:])
+    return np.concatenate(dense) if dense else np.empty((0, 2))
+
+
+def uncovered(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Layer region mask and the part of it farther than half a clad width from every path."""
+    mask = raster.region(top_mm)
+    out = np.zeros_like(mask)
+    if not mask.any():
+        return mask, out
+    rows, cols = np.nonzero(mask)
+    pts = _dense(paths_uv, 0.1 * width_mm)
+    if len(pts) == 0:
+        return mask, mask.copy()
+    d, _ = cKDTree(pts).query(raster.to_uv(np.column_stack([cols, rows])), distance_upper_bound=width_mm)
+    out[rows, cols] = d > 0.5 * width_mm + 1e-9
+    return mask, out
+
+
+def bead_coverage(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float) -> float:
+    """Fraction of the layer region's pixels within half a clad width of a path polyline."""
+    mask, gap = uncovered(raster, top_mm, paths_uv, width_mm)
+    n = int(mask.sum())
+    return 1.0 if n == 0 else 1.0 - float(gap.sum()) / n
+
+
+def fill_clads(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float,
+               alpha_deg: float, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> PathSet:
+    """Raw gap-filling clads for the parts of a layer its paths leave uncovered.
+
+    Each connected uncovered patch larger than 5% of a clad width squared or
+    0.2% of the region (an island the clipper grid missed, a corner beyond
+    the last clad) gets
+    clipper planes of the layer's orientation across it, 0.9 clad widths
+    apart, trimmed along the clad to the patch's extent plus half a width.
+    """
+    from lmdrepair.plan.clad import clad_axes
+    from lmdrepair.plan.paths import intersect_clippers
+
+    mask, gap = uncovered(raster, top_mm, paths_uv, width_mm)
+    if not gap.any():
+        return PathSet.empty()
+    n_lab, lab = cv2.connectedComponents(gap.astype(np.uint8), connectivity=8)
+    rows, cols = np.nonzero(lab)
+    cl = lab[rows, cols] - 1
+    area = np.bincount(cl, minlength=n_lab - 1) * raster.res_mm ** 2
+    d, p = clad_axes(alpha_deg)
+    uv = raster.to_uv(np.column_stack([cols, rows]))
+    s, t = uv @ p, uv @ d
+    big = area >= min(0.05 * width_mm ** 2, 0.002 * mask.sum() * raster.res_mm ** 2)
+    if not big.any():
+        return PathSet.empty()
+    stats = {}
+    for name, val, fn in (("s0", s, np.minimum), ("s1", s, np.maximum), ("t0", t, np.minimum), ("t1", t, np.maximum)):
+        arr = np.full(n_lab - 1, np.inf if fn is np.minimum else -np.inf)
+        fn.at(arr, cl, val)
+        stats[name] = arr[big]
+    pos, win_lo, win_hi = [], [], []
+    for s0, s1, t0, t1 in zip(stats["s0"], stats["s1"], stats["t0"], stats["t1"]):
+        n = max(1, int(np.ceil((s1 - s0) / (0.9 * width_mm))))
+        pos.append(np.linspace(s0, s1, n + 2)[1:-1] if n > 1 else np.array([0.5 * (s0 + s1)]))
+        win_lo.append(np.full(n, t0 - 0.5 * width_mm))
+        win_hi.append(np.full(n, t1 + 0.5 * width_mm))
+    pos, win_lo, win_hi = np.concatenate(pos), np.concatenate(win_lo), np.concatenate(win_hi)
+    raw = intersect_clippers(vertices, faces, normals, alpha_deg, pos)
+    if raw.n_paths == 0:
+        return raw
+    # trim each path to the window of its plane (planes at equal positions share the widest window)
+    order = np.argsort(pos)
+    j = order[np.clip(np.searchsorted(pos[order], raw.clipper), 0, len(pos) - 1)]
+    owner = np.repeat(np.arange(raw.n_paths), np.diff(raw.ptr))
+    along = raw.points[:, :2] @ d
+    keep = (along >= win_lo[j][owner]) & (along <= win_hi[j][owner])
+    sizes = np.bincount(owner[keep], minlength=raw.n_paths)
+    ptr = np.concatenate([[0], np.cumsum(sizes)])
+    trimmed = PathSet(raw.points[keep], raw.normals[keep], ptr, raw.clipper)
+    return trimmed.subset(sizes >= 2)

@@ -1,0 +1,75 @@
+"""Bad input → one-line error naming the file, exit 2; shipped-model registry."""
+
+import numpy as np
+import pytest
+from conftest import write_voc
+
+from lmdrepair.cli import main
+from lmdrepair.detect import registry
+from lmdrepair.detect.onnx import OnnxDetector
+from lmdrepair.errors import InputError
+
+
+def _run(argv, capsys):
+    rc = main(argv)
+    return rc, capsys.readouterr().err
+
+
+def test_unreadable_and_empty_image(tmp_path, data_dir, capsys):
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not an image at all")
+    empty = tmp_path / "empty.png"
+    empty.write_bytes(b"")
+    model = str(data_dir / "tiny_det.onnx")
+    for f in (bad, empty, tmp_path / "missing.png"):
+        rc, err = _run(["detect", "predict", str(f), "--model", model, "--out", str(tmp_path / "o")], capsys)
+        assert rc == 2 and err.startswith("error: ") and str(f) in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_model_that_is_not_a_detector(tmp_path, data_dir, capsys):
+    garbage = tmp_path / "m.onnx"
+    garbage.write_bytes(b"\x00\x01garbage")
+    with pytest.raises(InputError, match="m.onnx"):
+        OnnxDetector(garbage)
+    with pytest.raises(InputError, match="not a YOLO detector"):
+        OnnxDetector(data_dir / "not_detector.onnx")
+    rc, err = _run(["detect", "predict", str(data_dir / "sample.png"), "--model", str(garbage), "--out",
+                    str(tmp_path / "o")], capsys)
+    assert rc == 2 and "m.onnx" in err
+
+
+def test_dataset_with_images_lacking_annotations(tmp_path, data_dir, capsys):
+    import cv2
+
+    src = tmp_path / "neu"
+    (src / "images").mkdir(parents=True)
+    for n in ("crazing_1", "crazing_2"):
+        cv2.imwrite(str(src / "images" / f"{n}.jpg"), np.zeros((20, 20), np.uint8))
+    write_voc(src, "crazing_1", 20, 20, [("crazing", 1, 1, 5, 5)])
+    rc, err = _run(["detect", "dataset", str(src), "--out", str(tmp_path / "y")], capsys)
+    assert rc == 2 and "crazing_2.jpg" in err
+    rc, err = _run(["detect", "val", str(src), "--model", str(data_dir / "tiny_det.onnx")], capsys)
+    assert rc == 2 and "crazing_2.jpg" in err
+
+
+def test_unknown_model_name_lists_shipped(capsys):
+    with pytest.raises(InputError, match="no-such-model"):
+        registry.resolve("no-such-model")
+
+
+def test_predict_cli_writes_json_and_png(tmp_path, data_dir, capsys):
+    import json
+
+    out = tmp_path / "pred"
+    rc, _ = _run(["detect", "predict", str(data_dir / "sample.png"), "--model", str(data_dir / "tiny_seg.onnx"),
+                  "--out", str(out), "--conf", "0.01"], capsys)
+    assert rc == 0
+    doc = json.loads((out / "sample.json").read_text())
+    assert doc["width"] == 80 and doc["height"] == 64 and doc["classes"] == ["a", "b", "c"]
+    assert all({"class", "score", "box"} <= set(d) for d in doc["detections"])
+    assert (out / "sample.png").read_bytes()[:4] == b"\x89PNG"
+    again = tmp_path / "pred2"
+    main(["detect", "predict", str(data_dir / "sample.png"), "--model", str(data_dir / "tiny_seg.onnx"),
+          "--out", str(again), "--conf", "0.01"])
+    assert (again / "sample.json").read_bytes() == (out / "sample.json").read_bytes()

@@ -1,0 +1,80 @@
+"""`val` metrics reproduce hand-computed AP on a constructed example."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from conftest import write_voc
+
+from lmdrepair.detect.metrics import ImageResult, average_precision, evaluate
+from lmdrepair.detect.onnx import Detections
+from lmdrepair.detect.val import validate
+
+# image A, class 0: two GT, predictions TP .9, FP .8, TP .7
+A = ImageResult(
+    np.array([[0, 0, 10, 10], [20, 20, 30, 30]], float), np.array([0, 0]),
+    np.array([[0, 0, 10, 10], [50, 50, 60, 60], [20, 20, 30, 30]], float), np.array([0.9, 0.8, 0.7]),
+    np.array([0, 0, 0]),
+)
+# image B, class 1: one GT; FP .95 elsewhere, then a box with IoU 0.8 at .6
+B = ImageResult(
+    np.array([[0, 0, 10, 10]], float), np.array([1]),
+    np.array([[40, 40, 50, 50], [0, 0, 10, 8]], float), np.array([0.95, 0.6]), np.array([1, 1]),
+)
+# class 0 at every IoU: recall .5,.5,1 / precision 1,.5,2/3 → envelope 1 on r ≤ .5 (51 of 101 points), 2/3 above
+AP0 = (51 * 1.0 + 50 * 2 / 3) / 101
+# class 1: precision .5 at recall 1 while IoU 0.8 ≥ t (t = .50 ... .80: 7 of 10 thresholds), else 0
+AP1_50, AP1_5095 = 0.5, 0.5 * 7 / 10
+
+
+def test_hand_computed_ap():
+    m = evaluate([A, B], ["a", "b"], conf=0.25)
+    assert m["per_class"]["a"]["ap50"] == pytest.approx(AP0)
+    assert m["per_class"]["a"]["ap50_95"] == pytest.approx(AP0)
+    assert m["per_class"]["b"]["ap50"] == pytest.approx(AP1_50)
+    assert m["per_class"]["b"]["ap50_95"] == pytest.approx(AP1_5095)
+    assert m["map50"] == pytest.approx((AP0 + AP1_50) / 2)
+    assert m["map50_95"] == pytest.approx((AP0 + AP1_5095) / 2)
+    assert m["precision"] == pytest.approx(3 / 5) and m["recall"] == pytest.approx(1.0)
+    # rows predicted, cols true, index 2 = background
+    assert m["confusion_matrix"] == [[2, 0, 1], [0, 1, 1], [0, 0, 0]]
+
+
+def test_perfect_and_empty():
+    ap, _, _ = average_precision(np.ones((3, 10), bool), np.array([0.9, 0.8, 0.7]), 3)
+    np.testing.assert_allclose(ap, 1.0)
+    ap, _, _ = average_precision(np.zeros((0, 10), bool), np.zeros(0), 2)
+    np.testing.assert_allclose(ap, 0.0)
+
+
+class TableDetector:
+    """Stand-in model: returns fixed predictions by image size (A is 64 wide, B 65)."""
+
+    names = ["a", "b"]
+    path = "table"
+
+    def predict_batch(self, imgs, conf=0.25, iou=0.7, max_det=300):
+        out = []
+        for im in imgs:
+            r = A if im.shape[1] == 64 else B
+            out.append(Detections(r.boxes, r.scores, r.classes, []))
+        return out
+
+
+def test_validate_on_voc_folder_writes_reports(tmp_path):
+    src = tmp_path / "neu"
+    (src / "images").mkdir(parents=True)
+    cv2.imwrite(str(src / "images" / "A.jpg"), np.zeros((64, 64), np.uint8))
+    cv2.imwrite(str(src / "images" / "B.jpg"), np.zeros((64, 65), np.uint8))
+    write_voc(src, "A", 64, 64, [("a", 0, 0, 10, 10), ("a", 20, 20, 30, 30)])
+    write_voc(src, "B", 65, 64, [("b", 0, 0, 10, 10)])
+    out = tmp_path / "val"
+    # names in the data are not the NEU six: classes are taken from the XML names, sorted
+    m = validate(TableDetector(), src, out)
+    assert m["map50"] == pytest.approx((AP0 + AP1_50) / 2)
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["map50_95"] == pytest.approx((AP0 + AP1_5095) / 2)
+    assert "| **all** | 2 | 3 |" in (out / "per_class.md").read_text()
+    for png in ("confusion_matrix.png", "pr_curve.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"

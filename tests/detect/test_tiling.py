@@ -1,0 +1,81 @@
+"""Tiled inference: a defect across a tile seam comes out once, with its full extent."""
+
+import numpy as np
+import pytest
+
+from lmdrepair.detect.onnx import Detections
+from lmdrepair.detect.tiling import merge_tiles, predict_tiled, tile_grid
+
+
+class BlobDetector:
+    """Stand-in for OnnxDetector: every bright connected blob of a tile is one detection (class 0),
+    its box clipped to the tile as a real detector's would be, with its contour as polygon."""
+
+    imgsz = 64
+    names = ["damage"]
+
+    def predict_batch(self, imgs, conf=0.25, iou=0.7, max_det=300):
+        import cv2
+
+        out = []
+        for im in imgs:
+            m = (im[..., 0] > 128).astype(np.uint8)
+            n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=4)
+            boxes = np.array([[s[0], s[1], s[0] + s[2], s[1] + s[3]] for s in stats[1:]], float).reshape(-1, 4)
+            polys = []
+            for k in range(1, n):
+                cnts, _ = cv2.findContours((lab == k).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+                polys.append(cnts[0].reshape(-1, 2).astype(float))
+            out.append(Detections(boxes, np.full(len(boxes), 0.9), np.zeros(len(boxes), np.int64), polys))
+        return out
+
+
+def _image(rects, h=150, w=200):
+    img = np.zeros((h, w, 3), np.uint8)
+    for x1, y1, x2, y2 in rects:
+        img[y1:y2, x1:x2] = 255
+    return img
+
+
+def test_tile_grid_covers_image():
+    g = tile_grid(150, 200, 64, 16)
+    assert g[:, 0].min() == 0 and g[:, 2].max() == 200 and g[:, 3].max() == 150
+    assert np.all(g[:, 2] - g[:, 0] == 64) and np.all(g[:, 3] - g[:, 1] == 64)
+
+
+@pytest.mark.parametrize(
+    "rect",
+    [
+        (40, 10, 100, 30),  # across vertical seams
+        (10, 30, 25, 120),  # across horizontal seams
+        (30, 30, 140, 110),  # over many tiles
+        (5, 5, 20, 20),  # inside one tile
+    ],
+)
+def test_box_across_seams_comes_out_once(rect):
+    dets = predict_tiled(BlobDetector(), _image([rect]), tile=64, overlap=16)
+    assert len(dets) == 1
+    np.testing.assert_allclose(dets.boxes[0], rect, atol=1)
+    poly = dets.polygons[0]
+    assert poly[:, 0].min() == pytest.approx(rect[0], abs=1.5)
+    assert poly[:, 0].max() == pytest.approx(rect[2] - 1, abs=1.5)
+
+
+def test_neighbours_in_the_overlap_stay_apart():
+    # two blobs 4 px apart, both inside the 16-px strip shared by tiles 0 and 1 (x 45..61)
+    rects = [(46, 10, 52, 40), (56, 10, 60, 40)]
+    dets = predict_tiled(BlobDetector(), _image(rects), tile=64, overlap=16)
+    assert len(dets) == 2
+    got = sorted(dets.boxes.tolist())
+    np.testing.assert_allclose(got, rects, atol=1)
+
+
+def test_merge_keeps_classes_apart_and_best_score():
+    windows = np.array([[0, 0, 64, 64], [48, 0, 112, 64]])
+    boxes = np.array([[40, 10, 64, 30], [48, 10, 80, 30], [40, 10, 64, 30]], float)
+    d = Detections(boxes, np.array([0.6, 0.8, 0.7]), np.array([0, 0, 1]), [])
+    m = merge_tiles(d, windows, np.array([0, 1, 0]))
+    assert len(m) == 2
+    assert m.scores.tolist() == [0.8, 0.7]
+    np.testing.assert_allclose(m.boxes[0], [40, 10, 80, 30])
+    assert m.classes.tolist() == [0, 1]

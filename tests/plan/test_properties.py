@@ -1,0 +1,156 @@
+"""Property tests of the planner on random damaged cylinder patches."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.interpolate import LinearNDInterpolator
+from scipy.spatial import Delaunay, cKDTree
+
+from lmdrepair.geometry.rotations import matrix_from_wpr
+from lmdrepair.plan.config import make_config
+from lmdrepair.plan.planner import plan_repair
+
+
+def damaged_patch(seed: int):
+    """Scattered ToF-like points on a cylinder patch with 1-3 smooth cavities."""
+    rng = np.random.default_rng(seed)
+    radius = rng.uniform(40, 300)
+    width, height = rng.uniform(25, 60), rng.uniform(20, 50)
+    n = int(rng.integers(350, 900))
+    s = rng.uniform(0, 1, (n, 2)) * [width, height]
+    depth_field = np.zeros(n)
+    for _ in range(int(rng.integers(1, 4))):
+        c = rng.uniform(0.2, 0.8, 2) * [width, height]
+        ax = rng.uniform(0.12, 0.3, 2) * [width, height]
+        d = rng.uniform(1.0, 6.0)
+        depth_field = np.maximum(depth_field, d * np.exp(-(((s - c) / ax) ** 2).sum(axis=1)))
+    r = radius - depth_field
+    theta = rng.uniform(0, 2 * np.pi) + s[:, 0] / radius
+    return np.column_stack([r * np.cos(theta), r * np.sin(theta), 100 + s[:, 1]])
+
+
+params = st.fixed_dictionaries({
+    "clad_height_mm": st.floats(0.6, 2.0),
+    "clad_width_mm": st.floats(2.5, 9.0),
+    "pitch_ratio": st.floats(0.5, 0.95),
+    "clad_orientation_deg": st.floats(-90, 90),
+    "cross_hatching": st.booleans(),
+    "layer_offset": st.sampled_from([0, 0.5]),
+    "tilt_limit_deg": st.floats(10, 45),
+})
+
+
+def _region_test(plan):
+    """Functions on the plan's own damage mesh: damaged h at (u, v) (NaN outside),
+    and whether (u, v) lies in a mesh triangle (1e-7 mm tolerance)."""
+    v, f = plan.mesh_vertices, plan.mesh_faces
+    a, b, c = (v[f[:, i], :2] for i in range(3))
+    tree = cKDTree((a + b + c) / 3)
+    k = min(64, len(f))
+
+    def locate(uv):
+        _, cand = tree.query(uv, k=k)
+        cand = cand.reshape(len(uv), -1)
+        pa, pb, pc = a[cand], b[cand], c[cand]
+        q = uv[:, None, :]
+        det = (pb[..., 0] - pa[..., 0]) * (pc[..., 1] - pa[..., 1]) - (pc[..., 0] - pa[..., 0]) * (pb[..., 1] - pa[..., 1])
+        l1 = ((q[..., 0] - pa[..., 0]) * (pc[..., 1] - pa[..., 1]) - (pc[..., 0] - pa[..., 0]) * (q[..., 1] - pa[..., 1])) / det
+        l2 = ((pb[..., 0] - pa[..., 0]) * (q[..., 1] - pa[..., 1]) - (q[..., 0] - pa[..., 0]) * (pb[..., 1] - pa[..., 1])) / det
+        lam = np.stack([1 - l1 - l2, l1, l2], axis=-1)
+        best = np.argmax(lam.min(axis=-1), axis=1)
+        rows = np.arange(len(uv))
+        lb = lam[rows, best]
+        tri = f[cand[rows, best]]
+        h = (lb * v[tri, 2]).sum(axis=1)
+        ok = lb.min(axis=1) >= -1e-7
+        return np.where(ok, h, np.nan), ok
+
+    return (lambda uv: locate(uv)[0]), (lambda uv: locate(uv)[1])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), p=params)
+def test_planner_invariants(seed, p):
+    pts = damaged_patch(seed)
+    p = dict(p)
+    width = p.pop("clad_width_mm")
+    ratio = p.pop("pitch_ratio")
+    cfg = make_config({**p, "clad_width_mm": width, "max_pitch_mm": width * ratio,
+                       "min_clad_length_mm": 0.5, "path_segment_min_mm": 1.0, "path_segment_max_mm": 3.0})
+    plan = plan_repair(pts, cfg)
+    tp = plan.toolpaths
+    h_damaged, inside = _region_test(plan)
+    uv = tp.uvh[:, :2]
+    tol = 1e-6
+
+    # on or above the damaged surface, at or below the build target
+    assert (tp.uvh[:, 2] >= h_damaged(uv) - tol).all()
+    assert (tp.uvh[:, 2] <= plan.build_target_mm + tol).all()
+    # every point of layer k lies inside that layer's region {h < H_k} of the damage mesh
+    top = np.array([lay.top_mm for lay in plan.layers])[tp.layer - 1]
+    assert inside(uv).all()
+    assert (h_damaged(uv) <= top + tol).all()
+    assert (tp.depth_mm >= -tol).all() and (tp.depth_mm <= plan.layer_thickness_mm + tol).all()
+
+    # clipper spacing equals the layer pitch, pitch within the allowed maximum
+    for lp in plan.layer_plans:
+        d = np.diff(lp.clipper_offsets_mm)
+        if lp.shifted:
+            d = d[1:-1]
+        assert np.allclose(d, lp.clad.pitch_mm, atol=1e-9)
+        assert lp.clad.pitch_mm <= cfg.max_pitch_mm + 1e-9
+
+    # unit normals; tilt within the limit; the tool z axis is -n
+    assert np.allclose(np.linalg.norm(tp.normals, axis=1), 1.0, atol=1e-9)
+    for lay in plan.layers:
+        assert np.allclose(np.linalg.norm(lay.vertex_normals, axis=1), 1.0, atol=1e-9)
+    up = plan.unwrapping.build_direction(tp.uvh)
+    tilt = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", tp.normals, up), -1, 1)))
+    assert (tilt <= cfg.tilt_limit_deg + 1e-6).all()
+    m = matrix_from_wpr(tp.wpr_deg[:, 0], tp.wpr_deg[:, 1], tp.wpr_deg[:, 2])
+    assert np.allclose(m[:, :, 2], -tp.normals, atol=1e-6)
+
+    # beads of the clad width along the paths cover >= 99% of each layer's region
+    v = plan.mesh_vertices
+    lo, hi = v[:, :2].min(axis=0), v[:, :2].max(axis=0)
+    step = min(width / 6, 0.5)
+    gu, gv = np.meshgrid(np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step))
+    grid = np.column_stack([gu.ravel(), gv.ravel()])
+    grid = grid[inside(grid)]
+    hg = h_damaged(grid)
+    for lay in plan.layers:
+        region = grid[hg < lay.top_mm - 1e-9]
+        if len(region) < 20:
+            continue
+        sel = np.flatnonzero(tp.layer[tp.ptr[:-1]] == lay.index)
+        assert len(sel), f"layer {lay.index} has region but no path"
+        dense = []
+        for j in sel:
+            q = tp.uvh[tp.ptr[j]:tp.ptr[j + 1], :2]
+            for a, b in zip(q[:-1], q[1:]):
+                n = max(2, int(np.ceil(np.linalg.norm(b - a) / (0.1 * width))) + 1)
+                dense.append(a + np.linspace(0, 1, n)[:, None] * (b - a))
+        dist, _ = cKDTree(np.concatenate(dense)).query(region)
+        covered = (dist <= width / 2 + 1e-9).mean()
+        assert covered >= 0.99, f"layer {lay.index}: {covered:.3%} covered"
+
+
+def test_internal_surface_builds_toward_axis():
+    pts = damaged_patch(7)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    r_nom = r.max()
+    # mirror the cavities: a bore of radius r_nom - 10 with pits going outward
+    scale = (2 * r_nom - 10 - r) / r
+    inner = pts * np.column_stack([scale, scale, np.ones(len(pts))])
+    cfg = make_config({"surface_side": "internal", "clad_width_mm": 4, "max_pitch_mm": 3})
+    plan = plan_repair(inner, cfg)
+    tp = plan.toolpaths
+    rr = np.hypot(tp.xyz[:, 0], tp.xyz[:, 1])
+    assert plan.build_target_mm == pytest.approx(np.hypot(inner[:, 0], inner[:, 1]).min())
+    assert (rr >= plan.build_target_mm - 1e-6).all()
+    # normals point to the axis, the head sits at the bottom of the bore
+    radial = tp.xyz[:, :2] / rr[:, None]
+    assert (np.einsum("ij,ij->i", tp.normals[:, :2], radial) < 0).all()
+    assert np.allclose(((tp.j1_deg + np.degrees(np.arctan2(tp.xyz[:, 1], tp.xyz[:, 0])) + 90) + 180) % 360 - 180,
+                       0, atol=1e-6)
