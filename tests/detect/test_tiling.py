@@ -79,3 +79,17 @@ def test_merge_keeps_classes_apart_and_best_score():
     assert m.scores.tolist() == [0.8, 0.7]
     np.testing.assert_allclose(m.boxes[0], [40, 10, 80, 30])
     assert m.classes.tolist() == [0, 1]
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.integers(0, 180), y=st.integers(0, 130), w=st.integers(3, 120), h=st.integers(3, 100),
+       overlap=st.sampled_from([8, 16, 24]))
+def test_any_single_defect_comes_out_once(x, y, w, h, overlap):
+    rect = (x, y, min(x + w, 200), min(y + h, 150))
+    dets = predict_tiled(BlobDetector(), _image([rect]), tile=64, overlap=overlap)
+    assert len(dets) == 1
+    np.testing.assert_allclose(dets.boxes[0], rect, atol=1)

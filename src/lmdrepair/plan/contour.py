@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from matplotlib.tri import LinearTriInterpolator, Triangulation
 from scipy.spatial import cKDTree
 
 from lmdrepair.plan.mesh import vertex_normals
@@ -32,31 +31,81 @@ MAX_RASTER_PIXELS = 6_000_000
 class DamageField:
     """Linear interpolation of the damaged surface (height and normal) over its mesh."""
 
-    triangulation: Triangulation
-    h: LinearTriInterpolator
-    normal: tuple[LinearTriInterpolator, LinearTriInterpolator, LinearTriInterpolator]
+    vertices: np.ndarray   # (N, 3) u, v, h
+    faces: np.ndarray      # (F, 3)
+    values: np.ndarray     # (N, 4): h and unit normal per vertex
+    centroids: cKDTree     # of the faces in (u, v), for point location
 
     @staticmethod
     def build(vertices: np.ndarray, faces: np.ndarray) -> "DamageField":
-        tri = Triangulation(vertices[:, 0], vertices[:, 1], triangles=faces)
-        finder = tri.get_trifinder()
-        vn = vertex_normals(vertices, faces)
-        interp = [LinearTriInterpolator(tri, vertices[:, 2], trifinder=finder)]
-        interp += [LinearTriInterpolator(tri, vn[:, i], trifinder=finder) for i in range(3)]
-        return DamageField(tri, interp[0], (interp[1], interp[2], interp[3]))
+        vals = np.column_stack([vertices[:, 2], vertex_normals(vertices, faces)])
+        tree = cKDTree(vertices[faces, :2].mean(axis=1))
+        return DamageField(vertices, faces, vals, tree)
+
+    def _interpolate(self, uv: np.ndarray) -> np.ndarray:
+        """``(N, 4)`` values at ``(N, 2)`` points, NaN outside; the containing
+        face is sought among the 16 faces with the nearest centroids."""
+        uv = np.asarray(uv, dtype=float)
+        out = np.full((len(uv), 4), np.nan)
+        if len(uv) == 0:
+            return out
+        k = min(16, len(self.faces))
+        _, cand = self.centroids.query(uv, k=k)
+        cand = cand.reshape(len(uv), k)
+        bary = _barycentric(self.vertices[self.faces[cand], :2], uv[:, None, :])
+        best = np.argmax(bary.min(axis=2), axis=1)
+        rows = np.arange(len(uv))
+        b = bary[rows, best]
+        ok = b.min(axis=1) >= -1e-9
+        tri = self.faces[cand[rows, best]]
+        out[ok] = np.einsum("ni,nik->nk", b[ok], self.values[tri[ok]])
+        return out
 
     def height(self, uv: np.ndarray) -> np.ndarray:
         """``(N,)`` damaged h at ``(N, 2)`` points; NaN outside the mesh."""
-        return np.ma.filled(self.h(uv[:, 0], uv[:, 1]).astype(float), np.nan)
+        return self._interpolate(uv)[:, 0]
 
     def substrate(self, uv: np.ndarray, bottom_mm: float) -> tuple[np.ndarray, np.ndarray]:
         """Layer substrate ``max(h, bottom)`` and its unit normal at ``(N, 2)`` points."""
-        h = self.height(uv)
-        n = np.column_stack([np.ma.filled(f(uv[:, 0], uv[:, 1]).astype(float), np.nan) for f in self.normal])
-        lifted = ~(h > bottom_mm)
-        n[lifted] = (0.0, 0.0, 1.0)
+        vals = self._interpolate(uv)
+        h, n = vals[:, 0], vals[:, 1:]
+        n[~(h > bottom_mm)] = (0.0, 0.0, 1.0)
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         return np.maximum(h, bottom_mm), n
+
+    def rasterize(self, origin_uv: np.ndarray, res_mm: float, shape: tuple[int, int]) -> np.ndarray:
+        """Damaged h at the centres of a ``shape`` (rows, cols) pixel grid; NaN off the mesh.
+
+        Every face visits the pixel centres of its bounding box (vectorised
+        over all faces at once) and keeps those inside it.
+        """
+        rows, cols = shape
+        p = (self.vertices[:, :2] - origin_uv) / res_mm
+        t = p[self.faces]                               # (F, 3, 2) in pixels
+        lo = np.maximum(np.ceil(t.min(axis=1) - 1e-9), 0).astype(np.int64)
+        hi = np.minimum(np.floor(t.max(axis=1) + 1e-9), [cols - 1, rows - 1]).astype(np.int64)
+        n = np.clip(hi - lo + 1, 0, None)
+        count = n[:, 0] * n[:, 1]
+        face = np.repeat(np.arange(len(self.faces)), count)
+        local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        x = lo[face, 0] + local % n[face, 0]
+        y = lo[face, 1] + local // n[face, 0]
+        bary = _barycentric(t[face], np.column_stack([x, y]).astype(float))
+        ok = bary.min(axis=1) >= -1e-9
+        h = np.full(shape, np.nan)
+        h[y[ok], x[ok]] = np.einsum("ni,ni->n", bary[ok], self.vertices[self.faces[face[ok]], 2])
+        return h
+
+
+def _barycentric(tri: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates ``(..., 3)`` of points ``q`` (..., 2) in triangles ``tri`` (..., 3, 2)."""
+    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
+    v0, v1, v2 = b - a, c - a, q - a
+    det = v0[..., 0] * v1[..., 1] - v1[..., 0] * v0[..., 1]
+    det = np.where(det == 0, np.inf, det)
+    l1 = (v2[..., 0] * v1[..., 1] - v1[..., 0] * v2[..., 1]) / det
+    l2 = (v0[..., 0] * v2[..., 1] - v2[..., 0] * v0[..., 1]) / det
+    return np.stack([1.0 - l1 - l2, l1, l2], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -82,11 +131,7 @@ class RegionRaster:
         else:
             cols = int(np.ceil(span[0] / res)) + 1
         rows = int(np.ceil(span[1] / res)) + 1
-        u = lo[0] + res * np.arange(cols)
-        v = lo[1] + res * np.arange(rows)
-        gu, gv = np.meshgrid(u, v)
-        h = field.height(np.column_stack([gu.ravel(), gv.ravel()])).reshape(rows, cols)
-        return RegionRaster(lo.copy(), res, h, period_px)
+        return RegionRaster(lo.copy(), res, field.rasterize(lo, res, (rows, cols)), period_px)
 
     def to_uv(self, px: np.ndarray) -> np.ndarray:
         """``(N, 2)`` pixel (col, row) -> (u, v) mm."""
@@ -166,39 +211,49 @@ def contour_paths(field: DamageField, raster: RegionRaster, bottom_mm: float, to
     return PathSet(np.column_stack([pts2, h]), n, ptr, np.full(len(lines), np.nan))
 
 
-def _dense(paths_uv: list[np.ndarray], step: float) -> np.ndarray:
-    dense = []
+def path_distance(raster: RegionRaster, paths_uv: list[np.ndarray]) -> np.ndarray:
+    """Distance (mm) from every pixel centre to the nearest path, on the region raster.
+
+    Paths are drawn one pixel wide with sub-pixel precision and measured with
+    an exact Euclidean distance transform; the result is within 0.71 pixel of
+    the true distance. A ring's raster wraps around.
+    """
+    rows, cols = raster.h.shape
+    tiles = 3 if raster.period_px is not None else 1
+    img = np.full((rows, cols * tiles), 255, np.uint8)
+    shift = 4
+    polys = []
     for q in paths_uv:
-        if len(q) == 1:
-            dense.append(q)
-            continue
-        seg = np.linalg.norm(np.diff(q, axis=0), axis=1)
-        n = np.maximum(1, np.ceil(seg / step).astype(int))
-        t = np.concatenate([np.arange(k) / k for k in n])
-        i = np.repeat(np.arange(len(seg)), n)
-        dense.append(q[i] + t[:, None] * (q[i + 1] - q[i]))
-        dense.append(q[-1:])
-    return np.concatenate(dense) if dense else np.empty((0, 2))
+        px = (np.asarray(q) - raster.origin_uv) / raster.res_mm
+        for k in range(tiles):
+            off = np.array([cols * k, 0.0]) if tiles == 3 else 0.0
+            polys.append(np.round((px + off) * (1 << shift)).astype(np.int32).reshape(-1, 1, 2))
+    if not polys:
+        return np.full((rows, cols), np.inf)
+    cv2.polylines(img, polys, False, 0, 1, cv2.LINE_8, shift)
+    for p in polys:  # single-point paths
+        if len(p) == 1:
+            cv2.circle(img, tuple(p[0, 0]), 0, 0, -1, cv2.LINE_8, shift)
+    d = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    if tiles == 3:
+        d = d[:, cols:2 * cols]
+    return d * raster.res_mm
 
 
 def uncovered(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float
               ) -> tuple[np.ndarray, np.ndarray]:
-    """Layer region mask and the part of it farther than half a clad width from every path."""
+    """Layer region mask, and the part of it possibly farther than half a clad
+    width from every path (conservative by the raster's 0.71 pixel)."""
     mask = raster.region(top_mm)
-    out = np.zeros_like(mask)
-    if not mask.any():
-        return mask, out
-    rows, cols = np.nonzero(mask)
-    pts = _dense(paths_uv, 0.1 * width_mm)
-    if len(pts) == 0:
+    if not mask.any() or not paths_uv:
         return mask, mask.copy()
-    d, _ = cKDTree(pts).query(raster.to_uv(np.column_stack([cols, rows])), distance_upper_bound=width_mm)
-    out[rows, cols] = d > 0.5 * width_mm + 1e-9
-    return mask, out
+    d = path_distance(raster, paths_uv)
+    return mask, mask & (d > 0.5 * width_mm - 0.71 * raster.res_mm)
 
 
 def bead_coverage(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float) -> float:
-    """Fraction of the layer region's pixels within half a clad width of a path polyline."""
+    """Fraction of the layer region's pixels within half a clad width of a path
+    polyline (a lower bound: see :func:`uncovered`)."""
     mask, gap = uncovered(raster, top_mm, paths_uv, width_mm)
     n = int(mask.sum())
     return 1.0 if n == 0 else 1.0 - float(gap.sum()) / n

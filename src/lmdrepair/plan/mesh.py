@@ -9,7 +9,7 @@ from lmdrepair.errors import InputError
 
 
 def delaunay_uv(uv: np.ndarray) -> np.ndarray:
-    """Delaunay triangles of ``(N, 2)`` points, counter-clockwise in (u, v).
+    """Delaunay triangles ``(F, 3)`` of ``(N, 2)`` points, counter-clockwise in (u, v).
 
     Raises:
         InputError: fewer than 3 points, or all points collinear.
@@ -53,13 +53,13 @@ def auto_edge_limit(uv: np.ndarray, faces: np.ndarray, factor: float) -> float:
 
 
 def prune_long_edges(uv: np.ndarray, faces: np.ndarray, max_edge_mm: float) -> np.ndarray:
-    """Drop triangles with an edge longer than ``max_edge_mm``.
+    """``(F,)`` mask of the triangles to keep: those with no edge longer than ``max_edge_mm``.
 
     This cuts the triangles that bridge separate damage islands or span the
     concave outline of a scan, which Delaunay (a convex-hull triangulation)
     always creates.
     """
-    return faces[face_edge_lengths(uv, faces).max(axis=1) <= max_edge_mm]
+    return face_edge_lengths(uv, faces).max(axis=1) <= max_edge_mm
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

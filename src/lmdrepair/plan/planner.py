@@ -154,7 +154,7 @@ EDGE_PER_SPACING = 2.3
 
 
 def _mesh(uvh: np.ndarray, cfg: RepairConfig, unwrapping: Unwrapping, spacing_mm: float
-          ) -> tuple[np.ndarray, np.ndarray, float, bool]:
+          ) -> tuple[np.ndarray, np.ndarray, float, bool, DamageField]:
     """Triangulate the unwrapped cloud; close the seam of a full-circumference scan.
 
     A scan is taken as a full ring when the angular gap at the seam is no
@@ -173,13 +173,13 @@ def _mesh(uvh: np.ndarray, cfg: RepairConfig, unwrapping: Unwrapping, spacing_mm
             uvh = np.concatenate([uvh, pad])
     faces = delaunay_uv(uvh[:, :2])
     limit = cfg.mesh_max_edge_mm or auto_edge_limit(uvh[:, :2], faces, cfg.mesh_edge_factor)
-    faces = prune_long_edges(uvh[:, :2], faces, limit)
+    faces = faces[prune_long_edges(uvh[:, :2], faces, limit)]
     if len(faces) == 0:
         raise InputError(f"no mesh triangle has all edges under {limit:.3g} mm: the cloud is too sparse "
                          f"(set mesh_max_edge_mm)")
     seam = faces >= n_cloud
     full = bool((seam.any(axis=1) & ~seam.all(axis=1)).any())
-    return uvh, faces, limit, full
+    return uvh, faces, limit, full, DamageField.build(uvh, faces)
 
 
 def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | None = None) -> RepairPlan:
@@ -210,7 +210,7 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
         raise InputError(f"no damage below the build target: the cloud lies within {max(edge, 0):.3g} mm of "
                          f"{target:g} mm (min_build_height_mm = {cfg.min_build_height_mm:g})")
     report("meshing", 0.05)
-    mesh_v, mesh_f, limit, full = _mesh(uvh, cfg, unwrapping, clean.median_spacing_mm)
+    mesh_v, mesh_f, limit, full, field = _mesh(uvh, cfg, unwrapping, clean.median_spacing_mm)
     n_layers, thickness = layer_count(edge, cfg.clad_height_mm)
     levels = h_min + thickness * np.arange(n_layers + 1)
     levels[-1] = h_target
@@ -219,7 +219,6 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     clad = clad_parameters(s0, s1 - s0, cfg.max_pitch_mm, cfg.clad_width_mm, cfg.clad_orientation_deg)
 
     width = cfg.clad_width_mm
-    field = DamageField.build(mesh_v, mesh_f)
     period = 2 * np.pi * unwrapping.r_ref_mm if full else None
     raster = RegionRaster.build(field, mesh_v[used], min(width / 8, cfg.max_pitch_mm / 4), period)
 
