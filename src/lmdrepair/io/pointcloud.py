@@ -251,10 +251,15 @@ def _read_pcd(path: Path) -> np.ndarray:
     sizes = [int(s) for s in meta.get("SIZE", ["4"] * len(fields))]
     types = meta.get("TYPE", ["F"] * len(fields))
     counts = [int(c) for c in meta.get("COUNT", ["1"] * len(fields))]
-    npts = int(meta["POINTS"][0]) if "POINTS" in meta else int(meta["WIDTH"][0]) * int(meta.get("HEIGHT", ["1"])[0])
     for a in ("x", "y", "z"):
         if a not in fields:
             raise InputError(f"{path}: PCD has no field {a!r}")
+    if "POINTS" in meta:
+        npts = int(meta["POINTS"][0])
+    elif "WIDTH" in meta:
+        npts = int(meta["WIDTH"][0]) * int(meta.get("HEIGHT", ["1"])[0])
+    else:
+        raise InputError(f"{path}: PCD header lacks POINTS and WIDTH")
     kind = meta["DATA"][0].lower()
     if kind == "ascii":
         cols, c = {}, 0

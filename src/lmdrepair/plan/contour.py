@@ -240,21 +240,21 @@ def path_distance(raster: RegionRaster, paths_uv: list[np.ndarray]) -> np.ndarra
     return d * raster.res_mm
 
 
-def uncovered(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """Layer region mask, and the part of it possibly farther than half a clad
-    width from every path (conservative by the raster's 0.71 pixel)."""
+def uncovered(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float,
+              margin_px: float = 0.71) -> tuple[np.ndarray, np.ndarray]:
+    """Layer region mask, and the part of it farther than half a clad width
+    (less ``margin_px`` pixels: 0.71 makes it conservative) from every path."""
     mask = raster.region(top_mm)
     if not mask.any() or not paths_uv:
         return mask, mask.copy()
     d = path_distance(raster, paths_uv)
-    return mask, mask & (d > 0.5 * width_mm - 0.71 * raster.res_mm)
+    return mask, mask & (d > 0.5 * width_mm - margin_px * raster.res_mm)
 
 
 def bead_coverage(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float) -> float:
     """Fraction of the layer region's pixels within half a clad width of a path
-    polyline (a lower bound: see :func:`uncovered`)."""
-    mask, gap = uncovered(raster, top_mm, paths_uv, width_mm)
+    polyline (distances good to 0.71 pixel, see :func:`path_distance`)."""
+    mask, gap = uncovered(raster, top_mm, paths_uv, width_mm, margin_px=0.0)
     n = int(mask.sum())
     return 1.0 if n == 0 else 1.0 - float(gap.sum()) / n
 

@@ -220,7 +220,7 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
 
     width = cfg.clad_width_mm
     period = 2 * np.pi * unwrapping.r_ref_mm if full else None
-    raster = RegionRaster.build(field, mesh_v[used], min(width / 8, cfg.max_pitch_mm / 4), period)
+    raster = RegionRaster.build(field, mesh_v[used], min(width / 12, cfg.max_pitch_mm / 6), period)
 
     layers: list[LayerSurface] = []
     plans: list[LayerPlan] = []

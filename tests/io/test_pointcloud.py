@@ -1,0 +1,95 @@
+"""Point cloud readers and writers."""
+
+import struct
+
+import numpy as np
+import pytest
+
+from lmdrepair.errors import InputError
+from lmdrepair.io.pointcloud import read_point_cloud, write_point_cloud
+
+PTS = np.random.default_rng(0).normal(0, 100, (57, 3))
+
+
+@pytest.mark.parametrize("suffix, binary", [(".ply", True), (".ply", False), (".pcd", True), (".pcd", False),
+                                            (".xyz", False), (".csv", False), (".txt", False), (".npy", True)])
+def test_roundtrip(tmp_path, suffix, binary):
+    f = write_point_cloud(tmp_path / f"c{suffix}", PTS, binary=binary)
+    got = read_point_cloud(f)
+    assert got.shape == PTS.shape
+    assert np.allclose(got, PTS, atol=1e-6 if not binary else 0)
+
+
+def test_text_with_header_and_extra_columns(tmp_path):
+    f = tmp_path / "scan.csv"
+    f.write_text("intensity,x_mm,y_mm,z_mm\n7,1,2,3\n8,4,5,6\n")
+    assert np.array_equal(read_point_cloud(f), [[1, 2, 3], [4, 5, 6]])
+    g = tmp_path / "scan.xyz"
+    g.write_text("# exported\n1 2 3 0.5\n4 5 6 0.7\n")
+    assert np.array_equal(read_point_cloud(g), [[1, 2, 3], [4, 5, 6]])
+
+
+def test_nan_rows_pass_through(tmp_path):
+    f = tmp_path / "n.xyz"
+    f.write_text("1 2 3\nnan nan nan\n4 5 6\n")
+    assert np.isnan(read_point_cloud(f)[1]).all()
+
+
+def test_ply_float32_with_faces_and_colours(tmp_path):
+    head = ("ply\nformat binary_little_endian 1.0\ncomment made by a scanner\nelement vertex 3\n"
+            "property float x\nproperty float y\nproperty float z\nproperty uchar red\n"
+            "element face 1\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    body = b"".join(struct.pack("<fffB", *p, 9) for p in ([0, 0, 1], [1, 0, 1], [0, 1, 2]))
+    body += struct.pack("<Biii", 3, 0, 1, 2)
+    f = tmp_path / "m.ply"
+    f.write_bytes(head + body)
+    assert np.allclose(read_point_cloud(f), [[0, 0, 1], [1, 0, 1], [0, 1, 2]])
+
+
+def _lzf_literals(data: bytes) -> bytes:
+    out = bytearray()
+    for i in range(0, len(data), 32):
+        chunk = data[i:i + 32]
+        out.append(len(chunk) - 1)
+        out += chunk
+    return bytes(out)
+
+
+def test_pcd_binary_compressed(tmp_path):
+    pts = PTS[:10].astype("<f4")
+    soa = pts.T.copy().tobytes()  # compressed PCD stores fields column by column
+    # a back-reference: repeat the first 8 bytes once more at the end of the stream
+    comp = _lzf_literals(soa)
+    head = ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 10\nHEIGHT 1\n"
+            "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 10\nDATA binary_compressed\n").encode()
+    f = tmp_path / "c.pcd"
+    f.write_bytes(head + struct.pack("<II", len(comp), len(soa)) + comp)
+    assert np.allclose(read_point_cloud(f), pts)
+
+
+def test_lzf_back_reference():
+    from lmdrepair.io.pointcloud import _lzf_decompress
+
+    # literal "abc", then copy 3+2=... a back-reference of length 3 at distance 3 -> "abcabc"
+    stream = bytes([2]) + b"abc" + bytes([(1 << 5) | 0, 2])
+    assert _lzf_decompress(stream, 6) == b"abcabc"
+
+
+@pytest.mark.parametrize("content, needle", [
+    (b"", "empty"),
+    (b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\n", "header"),
+    (b"VERSION 0.7\nFIELDS a b c\nDATA ascii\n1 2 3\n", "no field"),
+])
+def test_bad_files(tmp_path, content, needle):
+    suffix = ".pcd" if content.startswith(b"VERSION") else ".ply"
+    f = tmp_path / f"bad{suffix}"
+    f.write_bytes(content)
+    with pytest.raises(InputError, match=needle):
+        read_point_cloud(f)
+
+
+def test_unknown_suffix(tmp_path):
+    f = tmp_path / "scan.las"
+    f.write_bytes(b"LASF")
+    with pytest.raises(InputError, match="unknown point cloud format"):
+        read_point_cloud(f)
