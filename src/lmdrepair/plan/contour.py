@@ -43,22 +43,26 @@ class DamageField:
         return DamageField(vertices, faces, vals, tree)
 
     def _interpolate(self, uv: np.ndarray) -> np.ndarray:
-        """``(N, 4)`` values at ``(N, 2)`` points, NaN outside; the containing
-        face is sought among the 16 faces with the nearest centroids."""
+        """``(N, 4)`` values at ``(N, 2)`` points, NaN outside. The containing
+        face is sought among the faces with the 16 nearest centroids, then,
+        for points not found (next to long boundary slivers), the nearest 256."""
         uv = np.asarray(uv, dtype=float)
         out = np.full((len(uv), 4), np.nan)
-        if len(uv) == 0:
-            return out
-        k = min(16, len(self.faces))
-        _, cand = self.centroids.query(uv, k=k)
-        cand = cand.reshape(len(uv), k)
-        bary = _barycentric(self.vertices[self.faces[cand], :2], uv[:, None, :])
-        best = np.argmax(bary.min(axis=2), axis=1)
-        rows = np.arange(len(uv))
-        b = bary[rows, best]
-        ok = b.min(axis=1) >= -1e-9
-        tri = self.faces[cand[rows, best]]
-        out[ok] = np.einsum("ni,nik->nk", b[ok], self.values[tri[ok]])
+        todo = np.arange(len(uv))
+        for k in (16, 256):
+            if len(todo) == 0:
+                break
+            k = min(k, len(self.faces))
+            _, cand = self.centroids.query(uv[todo], k=k)
+            cand = cand.reshape(len(todo), k)
+            bary = _barycentric(self.vertices[self.faces[cand], :2], uv[todo, None, :])
+            best = np.argmax(bary.min(axis=2), axis=1)
+            rows = np.arange(len(todo))
+            b = bary[rows, best]
+            ok = b.min(axis=1) >= -1e-9
+            tri = self.faces[cand[rows, best]]
+            out[todo[ok]] = np.einsum("ni,nik->nk", b[ok], self.values[tri[ok]])
+            todo = todo[~ok]
         return out
 
     def height(self, uv: np.ndarray) -> np.ndarray:
@@ -201,14 +205,10 @@ def contour_paths(field: DamageField, raster: RegionRaster, bottom_mm: float, to
         return PathSet.empty()
     pts2 = np.concatenate(lines)
     h, n = field.substrate(pts2, bottom_mm)
-    ok = np.isfinite(h)
-    sizes = np.array([len(c) for c in lines])
-    owner = np.repeat(np.arange(len(lines)), sizes)
+    ptr = np.concatenate([[0], np.cumsum([len(c) for c in lines])])
+    paths = PathSet(np.column_stack([pts2, h]), n, ptr, np.full(len(lines), np.nan))
     # a contour vertex off the mesh (raster rounding at a mesh corner) is dropped
-    pts2, h, n, owner = pts2[ok], h[ok], n[ok], owner[ok]
-    sizes = np.bincount(owner, minlength=len(lines))
-    ptr = np.concatenate([[0], np.cumsum(sizes)])
-    return PathSet(np.column_stack([pts2, h]), n, ptr, np.full(len(lines), np.nan))
+    return paths.drop_points(~np.isfinite(h))
 
 
 def path_distance(raster: RegionRaster, paths_uv: list[np.ndarray]) -> np.ndarray:
@@ -306,7 +306,4 @@ def fill_clads(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], 
     owner = np.repeat(np.arange(raw.n_paths), np.diff(raw.ptr))
     along = raw.points[:, :2] @ d
     keep = (along >= win_lo[j][owner]) & (along <= win_hi[j][owner])
-    sizes = np.bincount(owner[keep], minlength=raw.n_paths)
-    ptr = np.concatenate([[0], np.cumsum(sizes)])
-    trimmed = PathSet(raw.points[keep], raw.normals[keep], ptr, raw.clipper)
-    return trimmed.subset(sizes >= 2)
+    return raw.drop_points(~keep)

@@ -159,15 +159,3 @@ def _crossing_points(vertices, faces, edges, edge_ids, levels) -> np.ndarray:
     out = pa + t[:, None] * (pb - pa)
     out[:, 2] = levels
     return out
-
-
-def reconstruct_layers(vertices: np.ndarray, faces: np.ndarray, levels: np.ndarray,
-                       progress=None) -> list[LayerSurface]:
-    """Slice the damage mesh into layers between consecutive ``levels`` (mm, increasing)."""
-    edges = mesh_edges(faces, len(vertices))
-    out = []
-    for k in range(1, len(levels)):
-        out.append(slice_layer(vertices, faces, edges, float(levels[k - 1]), float(levels[k]), k))
-        if progress is not None:
-            progress()
-    return out

@@ -52,6 +52,16 @@ class PathSet:
         return PathSet(np.concatenate([s.points for s in sets]), np.concatenate([s.normals for s in sets]),
                        np.concatenate([[0], np.cumsum(sizes)]), np.concatenate([s.clipper for s in sets]))
 
+    def drop_points(self, drop: np.ndarray) -> "PathSet":
+        """Remove points where ``drop`` (``(M,)`` bool); paths left with < 2 points go too."""
+        if not drop.any():
+            return self
+        owner = np.repeat(np.arange(self.n_paths), np.diff(self.ptr))
+        keep = ~drop
+        sizes = np.bincount(owner[keep], minlength=self.n_paths)
+        out = PathSet(self.points[keep], self.normals[keep], np.concatenate([[0], np.cumsum(sizes)]), self.clipper)
+        return out.subset(sizes >= 2)
+
     def subset(self, keep: np.ndarray) -> "PathSet":
         """The paths where ``keep`` (``(P,)`` bool) is true."""
         idx = np.flatnonzero(keep)

@@ -218,9 +218,8 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     s0, s1 = cladding_edge(mesh_v[used], cfg.clad_orientation_deg)
     clad = clad_parameters(s0, s1 - s0, cfg.max_pitch_mm, cfg.clad_width_mm, cfg.clad_orientation_deg)
 
-    width = cfg.clad_width_mm
     period = 2 * np.pi * unwrapping.r_ref_mm if full else None
-    raster = RegionRaster.build(field, mesh_v[used], min(width / 12, cfg.max_pitch_mm / 6), period)
+    raster = RegionRaster.build(field, mesh_v[used], min(cfg.clad_width_mm / 12, cfg.max_pitch_mm / 6), period)
 
     layers: list[LayerSurface] = []
     plans: list[LayerPlan] = []
@@ -232,33 +231,9 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
         lo, hi = float(levels[k - 1]), float(levels[k])
         layer = slice_layer(mesh_v, mesh_f, edges, lo, hi, k)
         layers.append(layer)
-        alpha = layer_orientation_deg(cfg.clad_orientation_deg, k, cfg.cross_hatching)
-        if len(layer.faces) == 0:
-            plans.append(LayerPlan(k, clad_parameters(0.0, 0.0, cfg.max_pitch_mm, width, alpha),
-                                   False, np.empty(0), 0, 0, 0))
-            continue
-        ls0, ls1 = cladding_edge(layer.vertices, alpha)
-        lclad = clad_parameters(ls0, ls1 - ls0, cfg.max_pitch_mm, width, alpha)
-        shifted = cfg.layer_offset == 0.5 and k % 2 == 0
-        offsets = clipper_offsets(lclad, shifted)
-        raw = intersect_clippers(layer.vertices, layer.faces, layer.vertex_normals, alpha, offsets)
-        hatch, _ = resample_paths(raw, cfg.path_segment_max_mm, cfg.min_clad_length_mm)
-        contour = PathSet.empty()
-        if cfg.contour_clads:
-            contour, _ = resample_paths(contour_paths(field, raster, lo, hi, width),
-                                        cfg.path_segment_max_mm, cfg.min_clad_length_mm)
-            if contour.n_paths:  # back onto the substrate after linear resampling
-                h, n = field.substrate(contour.points[:, :2], lo)
-                contour = replace(contour, points=np.column_stack([contour.points[:, :2], h]), normals=n)
-        paths = PathSet.concat(contour, hatch)
-        raw_fill = fill_clads(raster, hi, paths.polylines_uv(), width, alpha, layer.vertices, layer.faces,
-                              layer.vertex_normals)
-        fill, _ = resample_paths(raw_fill, cfg.path_segment_max_mm, min(cfg.min_clad_length_mm, 0.5 * width))
-        paths = PathSet.concat(paths, fill)
-        raw_total += len(raw.points) + len(raw_fill.points)
-        coverage = bead_coverage(raster, hi, paths.polylines_uv(), width)
-        plans.append(LayerPlan(k, lclad, shifted, offsets, len(raw.points), paths.n_paths, len(paths.points),
-                               contour.n_paths, coverage))
+        plan_k, paths = _plan_layer(layer, cfg, field, raster)
+        plans.append(plan_k)
+        raw_total += plan_k.raw_points
         if paths.n_paths:
             chunks.append((k, layer, paths))
     report("robot poses", 0.95)
@@ -266,6 +241,40 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     report("done", 1.0)
     return RepairPlan(cfg, clean, unwrapping, target, edge, thickness, xyz, mesh_v, mesh_f, limit, full, clad,
                       layers, plans, toolpaths, raw_total, time.perf_counter() - t_start)
+
+
+def _plan_layer(layer: LayerSurface, cfg: RepairConfig, field: DamageField, raster: RegionRaster
+                ) -> tuple[LayerPlan, PathSet]:
+    """Clad parameters and resampled paths of one layer: contour, clipper clads, gap fills."""
+    k, lo, hi, width = layer.index, layer.bottom_mm, layer.top_mm, cfg.clad_width_mm
+    alpha = layer_orientation_deg(cfg.clad_orientation_deg, k, cfg.cross_hatching)
+    if len(layer.faces) == 0:
+        empty = clad_parameters(0.0, 0.0, cfg.max_pitch_mm, width, alpha)
+        return LayerPlan(k, empty, False, np.empty(0), 0, 0, 0), PathSet.empty()
+    ls0, ls1 = cladding_edge(layer.vertices, alpha)
+    clad = clad_parameters(ls0, ls1 - ls0, cfg.max_pitch_mm, width, alpha)
+    shifted = cfg.layer_offset == 0.5 and k % 2 == 0
+    offsets = clipper_offsets(clad, shifted)
+    raw = intersect_clippers(layer.vertices, layer.faces, layer.vertex_normals, alpha, offsets)
+    hatch, _ = resample_paths(raw, cfg.path_segment_max_mm, cfg.min_clad_length_mm)
+    contour = PathSet.empty()
+    if cfg.contour_clads:
+        contour, _ = resample_paths(contour_paths(field, raster, lo, hi, width),
+                                    cfg.path_segment_max_mm, cfg.min_clad_length_mm)
+        if contour.n_paths:  # back onto the substrate after linear resampling
+            h, n = field.substrate(contour.points[:, :2], lo)
+            contour = replace(contour, points=np.column_stack([contour.points[:, :2], h]), normals=n)
+            contour = contour.drop_points(~np.isfinite(h))
+    paths = PathSet.concat(contour, hatch)
+    raw_fill = fill_clads(raster, hi, paths.polylines_uv(), width, alpha, layer.vertices, layer.faces,
+                          layer.vertex_normals)
+    # a gap fill may be shorter than min_clad_length_mm, down to half a clad width
+    fill, _ = resample_paths(raw_fill, cfg.path_segment_max_mm, min(cfg.min_clad_length_mm, 0.5 * width))
+    paths = PathSet.concat(paths, fill)
+    coverage = bead_coverage(raster, hi, paths.polylines_uv(), width)
+    plan = LayerPlan(k, clad, shifted, offsets, len(raw.points) + len(raw_fill.points), paths.n_paths,
+                     len(paths.points), contour.n_paths, coverage)
+    return plan, paths
 
 
 def _toolpaths(chunks: list[tuple[int, LayerSurface, PathSet]], unwrapping: Unwrapping, cfg: RepairConfig,
