@@ -154,3 +154,35 @@ def test_internal_surface_builds_toward_axis():
     assert (np.einsum("ij,ij->i", tp.normals[:, :2], radial) < 0).all()
     assert np.allclose(((tp.j1_deg + np.degrees(np.arctan2(tp.xyz[:, 1], tp.xyz[:, 0])) + 90) + 180) % 360 - 180,
                        0, atol=1e-6)
+
+
+def test_planar_part_in_cart():
+    """A pit in a flat plate (CART): builds along +z, no headstock motion."""
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0, 40, (800, 2))
+    z = 10 - 2.5 * np.exp(-(((xy - 20) / 7) ** 2).sum(axis=1))
+    cfg = make_config({"processing_system": "CART", "clad_width_mm": 4, "max_pitch_mm": 3, "clad_height_mm": 0.8})
+    plan = plan_repair(np.column_stack([xy, z]), cfg)
+    tp = plan.toolpaths
+    assert plan.n_layers == 3 and plan.build_target_mm == pytest.approx(z.max())
+    assert np.allclose(tp.j1_deg, 0)
+    assert (tp.xyz[:, 2] <= z.max() + 1e-9).all()
+    assert (tp.normals[:, 2] > np.cos(np.radians(cfg.tilt_limit_deg)) - 1e-9).all()
+    assert min(lp.bead_coverage for lp in plan.layer_plans) >= 0.99
+
+
+def test_spherical_patch_in_sph():
+    """A dent on a sphere (SPH): the layers build along the sphere's radius."""
+    rng = np.random.default_rng(4)
+    theta = rng.uniform(0.3, 0.9, 900)
+    phi = rng.uniform(1.2, 1.9, 900)
+    rho = 150 - 3 * np.exp(-((theta - 0.6) ** 2 + (phi - 1.55) ** 2) / 0.01)
+    pts = np.column_stack([rho * np.sin(phi) * np.cos(theta), rho * np.sin(phi) * np.sin(theta), rho * np.cos(phi)])
+    cfg = make_config({"processing_system": "SPH", "clad_width_mm": 5, "max_pitch_mm": 4})
+    plan = plan_repair(pts, cfg)
+    tp = plan.toolpaths
+    r = np.linalg.norm(tp.xyz, axis=1)
+    assert plan.n_layers == 3
+    assert (r <= plan.build_target_mm + 1e-6).all() and (r >= rho.min() - 1e-6).all()
+    radial = tp.xyz / r[:, None]
+    assert (np.einsum("ij,ij->i", tp.normals, radial) >= np.cos(np.radians(30)) - 1e-9).all()

@@ -146,15 +146,38 @@ class RegionRaster:
         with np.errstate(invalid="ignore"):
             return self.h < top_mm
 
-    def inside_distance(self, mask: np.ndarray) -> np.ndarray:
-        """Distance (mm) from each region pixel to the nearest pixel outside the region."""
-        if self.period_px is None:
-            padded = np.pad(mask, 1).astype(np.uint8)
-            return cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * self.res_mm
-        c = mask.shape[1]
-        tiled = np.pad(np.tile(mask, (1, 3)), ((1, 1), (0, 0))).astype(np.uint8)
-        d = cv2.distanceTransform(tiled, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, c:2 * c]
-        return d * self.res_mm
+    def window(self, mask: np.ndarray, pad_px: int) -> tuple[slice, slice, int]:
+        """Rows and columns around ``mask``'s pixels grown by ``pad_px``, and the
+        number of columns to wrap around on each side (a ring's raster)."""
+        rows = np.flatnonzero(mask.any(axis=1))
+        r = slice(max(rows[0] - pad_px, 0), min(rows[-1] + pad_px + 1, mask.shape[0]))
+        if self.period_px is not None:
+            return r, slice(0, mask.shape[1]), min(pad_px, mask.shape[1])
+        cols = np.flatnonzero(mask.any(axis=0))
+        return r, slice(max(cols[0] - pad_px, 0), min(cols[-1] + pad_px + 1, mask.shape[1])), 0
+
+    def distance(self, img: np.ndarray, r: slice, c: slice, wrap: int) -> np.ndarray:
+        """Euclidean distance transform (mm) of ``img[r, c]`` (zeros are the sources),
+        columns wrapped by ``wrap`` on a ring, embedded in a full-size array (inf outside)."""
+        sub = img[r, c]
+        if wrap:
+            sub = np.concatenate([sub[:, -wrap:], sub, sub[:, :wrap]], axis=1)
+        d = cv2.distanceTransform(np.ascontiguousarray(sub), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        if wrap:
+            d = d[:, wrap:-wrap]
+        out = np.full(img.shape, np.inf, np.float32)
+        out[r, c] = d
+        return out * self.res_mm
+
+    def inside_distance(self, mask: np.ndarray, reach_mm: float) -> np.ndarray:
+        """Distance (mm) from each region pixel to the nearest pixel outside the
+        region, exact up to ``reach_mm``; inf off the region's window."""
+        pad = int(np.ceil(reach_mm / self.res_mm)) + 2
+        ring = self.period_px is not None
+        img = np.pad(mask, ((1, 1), (0, 0) if ring else (1, 1))).astype(np.uint8)
+        r, c, wrap = self.window(img.astype(bool), 1)
+        d = self.distance(img, r, c, pad if ring else 0)
+        return d[1:-1] if ring else d[1:-1, 1:-1]
 
 
 def contour_polylines(raster: RegionRaster, top_mm: float, offset_mm: float) -> list[np.ndarray]:
@@ -163,7 +186,7 @@ def contour_polylines(raster: RegionRaster, top_mm: float, offset_mm: float) -> 
     mask = raster.region(top_mm)
     if not mask.any():
         return []
-    inner = (raster.inside_distance(mask) >= offset_mm).astype(np.uint8)
+    inner = (mask & (raster.inside_distance(mask, offset_mm) >= offset_mm)).astype(np.uint8)
     cols = inner.shape[1]
     if raster.period_px is not None:
         inner = np.tile(inner, (1, 3))
@@ -211,33 +234,32 @@ def contour_paths(field: DamageField, raster: RegionRaster, bottom_mm: float, to
     return paths.drop_points(~np.isfinite(h))
 
 
-def path_distance(raster: RegionRaster, paths_uv: list[np.ndarray]) -> np.ndarray:
-    """Distance (mm) from every pixel centre to the nearest path, on the region raster.
+def path_distance(raster: RegionRaster, paths_uv: list[np.ndarray], mask: np.ndarray, reach_mm: float
+                  ) -> np.ndarray:
+    """Distance (mm) from the pixel centres near ``mask`` to the nearest path.
 
     Paths are drawn one pixel wide with sub-pixel precision and measured with
-    an exact Euclidean distance transform; the result is within 0.71 pixel of
-    the true distance. A ring's raster wraps around.
+    an exact Euclidean distance transform, within 0.71 pixel of the true
+    distance; only a window ``reach_mm`` around the mask is computed (inf
+    elsewhere). A ring's raster wraps around.
     """
-    rows, cols = raster.h.shape
-    tiles = 3 if raster.period_px is not None else 1
-    img = np.full((rows, cols * tiles), 255, np.uint8)
+    pad = int(np.ceil(reach_mm / raster.res_mm)) + 2
+    r, c, wrap = raster.window(mask, pad)
+    img = np.full(raster.h.shape, 255, np.uint8)
     shift = 4
+    cols = raster.h.shape[1]
     polys = []
     for q in paths_uv:
         px = (np.asarray(q) - raster.origin_uv) / raster.res_mm
-        for k in range(tiles):
-            off = np.array([cols * k, 0.0]) if tiles == 3 else 0.0
-            polys.append(np.round((px + off) * (1 << shift)).astype(np.int32).reshape(-1, 1, 2))
+        for off in ((-cols, 0, cols) if wrap else (0,)):
+            polys.append(np.round((px + [off, 0.0]) * (1 << shift)).astype(np.int32).reshape(-1, 1, 2))
     if not polys:
-        return np.full((rows, cols), np.inf)
+        return np.full(raster.h.shape, np.inf)
     cv2.polylines(img, polys, False, 0, 1, cv2.LINE_8, shift)
     for p in polys:  # single-point paths
         if len(p) == 1:
             cv2.circle(img, tuple(p[0, 0]), 0, 0, -1, cv2.LINE_8, shift)
-    d = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    if tiles == 3:
-        d = d[:, cols:2 * cols]
-    return d * raster.res_mm
+    return raster.distance(img, r, c, wrap)
 
 
 def uncovered(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], width_mm: float,
@@ -247,7 +269,7 @@ def uncovered(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], w
     mask = raster.region(top_mm)
     if not mask.any() or not paths_uv:
         return mask, mask.copy()
-    d = path_distance(raster, paths_uv)
+    d = path_distance(raster, paths_uv, mask, width_mm)
     return mask, mask & (d > 0.5 * width_mm - margin_px * raster.res_mm)
 
 
