@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lmdrepair.cli import main
-from lmdrepair.plan.export import TOOLPATH_COLUMNS
+from lmdrepair.io.toolpaths import TOOLPATH_COLUMNS, read_toolpaths_csv
 from lmdrepair.plan.presets import PRESETS, TABLE_4_4, sample_cloud
 
 
@@ -60,6 +60,9 @@ def test_toolpaths_csv(planned, name):
     assert (data[:, 10] >= plan["parameters"]["speed_min_mm_s"] - 1e-9).all()
     assert (data[:, 10] <= plan["parameters"]["speed_max_mm_s"] + 1e-9).all()
     assert (planned[name] / "layers" / "layer_01.ply").is_file()
+    table = read_toolpaths_csv(planned[name] / "toolpaths.csv")
+    assert table.n_paths == plan["processing_paths"]
+    assert np.allclose(table.xyz, data[:, 3:6])
 
 
 def test_figures_and_html(planned):

@@ -9,11 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from lmdrepair.io.mesh import mesh_ply_bytes
+from lmdrepair.io.toolpaths import TOOLPATH_COLUMNS
 from lmdrepair.plan.config import config_to_dict
 from lmdrepair.plan.planner import RepairPlan
 
-TOOLPATH_COLUMNS = ("layer", "point_code", "depth_mm", "x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg",
-                    "j1_deg", "speed_mm_s", "nx", "ny", "nz")
 
 
 def toolpaths_csv(plan: RepairPlan) -> str:

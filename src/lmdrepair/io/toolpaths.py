@@ -1,0 +1,72 @@
+"""The tool-path file between planning and robot programming (thesis Table 4.5).
+
+``toolpaths.csv``: one processing point per row, in cladding order, with the
+columns of :data:`TOOLPATH_COLUMNS` (part frame, mm and degrees). Paths are
+delimited by the point code: 1 start, 2 middle, 0 end.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lmdrepair.errors import InputError
+
+TOOLPATH_COLUMNS = ("layer", "point_code", "depth_mm", "x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg",
+                    "j1_deg", "speed_mm_s", "nx", "ny", "nz")
+
+
+@dataclass(frozen=True)
+class ToolpathTable:
+    """Processing points read back from ``toolpaths.csv``; ``ptr`` (P + 1,) delimits paths."""
+
+    layer: np.ndarray
+    point_code: np.ndarray
+    depth_mm: np.ndarray
+    xyz: np.ndarray
+    wpr_deg: np.ndarray
+    j1_deg: np.ndarray
+    speed_mm_s: np.ndarray
+    normals: np.ndarray
+    ptr: np.ndarray
+
+    @property
+    def n_paths(self) -> int:
+        return len(self.ptr) - 1
+
+
+def read_toolpaths_csv(path: str | os.PathLike) -> ToolpathTable:
+    """Read and check a ``toolpaths.csv``.
+
+    Raises:
+        InputError: missing file, wrong columns, non-numeric or non-finite values,
+            or point codes that do not form start ... end paths.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    with open(path, encoding="utf-8") as f:
+        header = f.readline().strip().split(",")
+        if tuple(header[:len(TOOLPATH_COLUMNS)]) != TOOLPATH_COLUMNS:
+            raise InputError(f"{path}: expected columns {','.join(TOOLPATH_COLUMNS)}")
+        body = f.read()
+    if not body.strip():
+        raise InputError(f"{path}: holds no processing points")
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, usecols=range(len(TOOLPATH_COLUMNS)))
+    except ValueError as exc:
+        raise InputError(f"{path}: not numeric ({exc})") from None
+    if not np.isfinite(data).all():
+        raise InputError(f"{path}: row {int(np.flatnonzero(~np.isfinite(data).all(axis=1))[0]) + 2} "
+                         "has NaN/inf")
+    code = data[:, 1].astype(np.int8)
+    starts, ends = np.flatnonzero(code == 1), np.flatnonzero(code == 0)
+    if (len(starts) != len(ends) or not set(np.unique(code)) <= {0, 1, 2} or (starts > ends).any()
+            or (ends[:-1] >= starts[1:]).any() or starts[0] != 0 or ends[-1] != len(code) - 1):
+        raise InputError(f"{path}: point codes do not form paths (1 start, 2 middle, 0 end)")
+    return ToolpathTable(data[:, 0].astype(np.int32), code, data[:, 2], data[:, 3:6], data[:, 6:9], data[:, 9],
+                         data[:, 10], data[:, 11:14], np.concatenate([starts, [len(code)]]))

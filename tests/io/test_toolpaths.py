@@ -1,0 +1,33 @@
+"""toolpaths.csv reader: the stage 3 -> stage 4 file."""
+
+import pytest
+
+from lmdrepair.errors import InputError
+from lmdrepair.io.toolpaths import TOOLPATH_COLUMNS, read_toolpaths_csv
+
+HEAD = ",".join(TOOLPATH_COLUMNS) + "\n"
+ROW = "{layer},{code},0.1,1,2,3,90,0,0,0,8,0,0,1\n"
+
+
+def _write(tmp_path, rows, head=HEAD):
+    f = tmp_path / "toolpaths.csv"
+    f.write_text(head + "".join(ROW.format(layer=l, code=c) for l, c in rows))
+    return f
+
+
+def test_reads_paths(tmp_path):
+    t = read_toolpaths_csv(_write(tmp_path, [(1, 1), (1, 2), (1, 0), (2, 1), (2, 0)]))
+    assert t.n_paths == 2 and list(t.ptr) == [0, 3, 5]
+    assert t.xyz.shape == (5, 3) and t.layer.tolist() == [1, 1, 1, 2, 2]
+
+
+@pytest.mark.parametrize("rows, head, needle", [
+    ([(1, 1), (1, 2)], HEAD, "point codes"),
+    ([(1, 2), (1, 0)], HEAD, "point codes"),
+    ([(1, 1), (1, 1), (1, 0)], HEAD, "point codes"),
+    ([], HEAD, "no processing points"),
+    ([(1, 1), (1, 0)], "x,y,z\n", "expected columns"),
+])
+def test_rejects_bad_files(tmp_path, rows, head, needle):
+    with pytest.raises(InputError, match=needle):
+        read_toolpaths_csv(_write(tmp_path, rows, head))
