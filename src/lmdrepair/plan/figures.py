@@ -8,8 +8,8 @@ import numpy as np
 
 from lmdrepair.plan.planner import RepairPlan
 
-MAX_FACES = 12000     # per figure; larger meshes are subsampled for drawing only
-MAX_POINTS = 20000
+MAX_FACES = 5000      # per figure; larger meshes are subsampled for drawing only
+MAX_POINTS = 8000
 
 
 def _subsample(n: int, limit: int) -> np.ndarray:
@@ -22,6 +22,31 @@ def _path_lines(points: np.ndarray, ptr: np.ndarray) -> np.ndarray:
     idx = np.arange(len(points)) + np.repeat(np.arange(len(ptr) - 1), np.diff(ptr))
     out[idx] = points
     return out
+
+
+def _damage_grid(plan: RepairPlan, n_max: int = 2000):
+    """The damaged height on a coarse (u, v) grid for drawing: (U, V, H) with NaN off the mesh."""
+    from lmdrepair.plan.contour import DamageField
+
+    v = plan.mesh_vertices
+    lo, hi = v[:, :2].min(axis=0), v[:, :2].max(axis=0)
+    span = np.maximum(hi - lo, 1e-9)
+    res = float(np.sqrt(span[0] * span[1] / n_max))
+    res = max(res, float(span.max()) / 400)
+    shape = (int(span[1] / res) + 1, int(span[0] / res) + 1)
+    h = DamageField.build(v, plan.mesh_faces).rasterize(lo, res, shape)
+    uu, vv = np.meshgrid(lo[0] + res * np.arange(shape[1]), lo[1] + res * np.arange(shape[0]))
+    return uu, vv, h
+
+
+def _grid_mesh(uu, vv, zz, valid):
+    """Triangles over the grid cells whose four corners are valid: (vertices (N, 3), faces (F, 3))."""
+    rows, cols = zz.shape
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    cell = valid[:-1, :-1] & valid[1:, :-1] & valid[:-1, 1:] & valid[1:, 1:]
+    a, b, c, d = idx[:-1, :-1][cell], idx[:-1, 1:][cell], idx[1:, 1:][cell], idx[1:, :-1][cell]
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return np.column_stack([uu.ravel(), vv.ravel(), zz.ravel()]), faces
 
 
 def _layer_colours(n: int):
@@ -45,10 +70,11 @@ def write_figures(plan: RepairPlan, out: Path) -> list[Path]:
     colours = _layer_colours(plan.n_layers)
     meta = {"Software": None}
     cloud_uvh = uw.forward(plan.cloud_xyz)
+    grid = _damage_grid(plan)
 
     def save(fig, name):
         p = out / name
-        fig.savefig(p, dpi=110, metadata=meta)
+        fig.savefig(p, dpi=100, metadata=meta)
         plt.close(fig)
         written.append(p)
 
@@ -65,7 +91,11 @@ def write_figures(plan: RepairPlan, out: Path) -> list[Path]:
     # b. damage mesh
     fig = plt.figure(figsize=(7, 5))
     ax = fig.add_subplot(projection="3d")
-    v, f = plan.mesh_vertices, plan.mesh_faces[_subsample(len(plan.mesh_faces), MAX_FACES)]
+    if len(plan.mesh_faces) <= MAX_FACES:
+        v, f = plan.mesh_vertices, plan.mesh_faces
+    else:  # a dense mesh is drawn from a coarse grid of it
+        uu, vv, hh = grid
+        v, f = _grid_mesh(uu, vv, hh, np.isfinite(hh))
     ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2] * uw.side, triangles=f, cmap="viridis", linewidth=0.1,
                     edgecolor="k", alpha=0.9)
     ax.set(xlabel="u (mm)", ylabel="z (mm)", zlabel="r (mm)",
@@ -75,13 +105,13 @@ def write_figures(plan: RepairPlan, out: Path) -> list[Path]:
     # c. reconstructed layers (3D)
     fig = plt.figure(figsize=(7, 5))
     ax = fig.add_subplot(projection="3d")
-    per = max(MAX_FACES // max(plan.n_layers, 1), 200)
-    for lay, col in zip(plan.layers, colours):
-        if len(lay.faces) == 0:
-            continue
-        ff = lay.faces[_subsample(len(lay.faces), per)]
-        ax.plot_trisurf(lay.vertices[:, 0], lay.vertices[:, 1], lay.vertices[:, 2] * uw.side, triangles=ff,
-                        color=col, linewidth=0, alpha=0.8)
+    uu, vv, hh = grid
+    with np.errstate(invalid="ignore"):
+        for lay, col in zip(plan.layers, colours):
+            v, f = _grid_mesh(uu, vv, np.maximum(hh, lay.bottom_mm), hh < lay.top_mm)
+            if len(f):
+                ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2] * uw.side, triangles=f, color=col, linewidth=0,
+                                alpha=0.85)
     ax.set(xlabel="u (mm)", ylabel="z (mm)", zlabel="r (mm)",
            title=f"c. reconstructed layers ({plan.n_layers} × {plan.layer_thickness_mm:.4f} mm)")
     save(fig, "fig_c_layers.png")

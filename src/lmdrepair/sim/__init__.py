@@ -11,17 +11,31 @@ Main entry points::
     render_surface_map(part, px_per_mm, seed=...)
 """
 
-from lmdrepair.sim.camera import Camera, look_at, pose_from_xyzwpr, radial_pose, xyzwpr_from_pose
-from lmdrepair.sim.config import (CameraConfig, InspectionPlan, PartConfig, PositionerConfig, ToFConfig,
-                                  ToFScanPlan)
-from lmdrepair.sim.positioner import AngleLog, simulate_rotation
-from lmdrepair.sim.presets import PRESET_NAMES, preset_part
-from lmdrepair.sim.render import Chessboard, Renderer, Scene
-from lmdrepair.sim.run import (make_inspection_plan, read_angle_log, read_inspection_run, read_tof_readings,
-                               run_inspection, iter_frames, write_tof_readings)
-from lmdrepair.sim.surface_map import SurfaceMap, render_surface_map
-from lmdrepair.sim.tof import ToFReadings, ToFSensor, run_tof_plan, zigzag_tof_plan
-from lmdrepair.sim.workpiece import Workpiece
+import importlib
+
+# Exports resolve on first use (PEP 562), so `lmdrepair --help` and the other
+# stages do not pay for importing the renderer and scipy.signal.
+_EXPORTS = {
+    "Camera": "camera", "look_at": "camera", "pose_from_xyzwpr": "camera", "radial_pose": "camera",
+    "xyzwpr_from_pose": "camera",
+    "CameraConfig": "config", "InspectionPlan": "config", "PartConfig": "config", "PositionerConfig": "config",
+    "ToFConfig": "config", "ToFScanPlan": "config",
+    "AngleLog": "positioner", "simulate_rotation": "positioner",
+    "PRESET_NAMES": "presets", "preset_part": "presets",
+    "Chessboard": "render", "Renderer": "render", "Scene": "render",
+    "make_inspection_plan": "run", "read_angle_log": "run", "read_inspection_run": "run",
+    "read_tof_readings": "run", "run_inspection": "run", "iter_frames": "run", "write_tof_readings": "run",
+    "SurfaceMap": "surface_map", "render_surface_map": "surface_map",
+    "ToFReadings": "tof", "ToFSensor": "tof", "run_tof_plan": "tof", "zigzag_tof_plan": "tof",
+    "Workpiece": "workpiece",
+}
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"lmdrepair.sim.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'lmdrepair.sim' has no attribute {name!r}")
+
 
 __all__ = [
     "AngleLog", "Camera", "CameraConfig", "Chessboard", "InspectionPlan", "PRESET_NAMES", "PartConfig",
