@@ -37,6 +37,8 @@ def plan_command(
     speed_max_mm_s: Optional[float] = typer.Option(None, help="max processing speed, mm/s"),
     transition_speed_mm_s: Optional[float] = typer.Option(None, help="laser-off travel speed, mm/s"),
     mesh_max_edge_mm: Optional[float] = typer.Option(None, help="longest kept mesh edge, mm (default auto)"),
+    contour_clads: Optional[bool] = typer.Option(None, "--contour-clads/--no-contour-clads",
+                                                 help="one clad around each layer's edge"),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="write PNG figures and the HTML view"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display or summary"),
 ) -> None:
@@ -53,6 +55,7 @@ def plan_command(
         build_target_mm=build_target_mm, tilt_limit_deg=tilt_limit_deg, speed_nominal_mm_s=speed_nominal_mm_s,
         speed_min_mm_s=speed_min_mm_s, speed_max_mm_s=speed_max_mm_s,
         transition_speed_mm_s=transition_speed_mm_s, mesh_max_edge_mm=mesh_max_edge_mm,
+        contour_clads=contour_clads,
     )
     if layer_offset is not None and float(layer_offset) == int(layer_offset):
         options["layer_offset"] = int(layer_offset)
