@@ -83,3 +83,17 @@ def test_wpr_fixed_xyz_convention():
     assert np.allclose(m @ [0, 1, 0], [0, 0, 1])
     m = matrix_from_wpr(90, 0, 90)
     assert np.allclose(m @ [0, 1, 0], [0, 0, 1]) and np.allclose(m @ [1, 0, 0], [0, 1, 0])
+
+
+def test_eq_4_1_sensor_to_user():
+    from lmdrepair.geometry.frames import pose_from_xyzwpr, sensor_to_user, xyzwpr_from_pose
+
+    T_tf_uf = pose_from_xyzwpr(100, 0, 400, 90, 0, 90)       # tool above the part
+    T_sf_tf = pose_from_xyzwpr(0, 60, 20, 0, 0, 0)           # sensor offset on the head
+    beam = np.array([[0.0, 0.0, 250.0]])                     # a reading along the sensor's z
+    p = sensor_to_user(beam, T_tf_uf, T_sf_tf)
+    expected = T_tf_uf[:3, :3] @ (T_sf_tf[:3, :3] @ beam[0] + T_sf_tf[:3, 3]) + T_tf_uf[:3, 3]
+    assert np.allclose(p[0], expected)
+    per_point = sensor_to_user(np.repeat(beam, 3, 0), np.stack([T_tf_uf] * 3), T_sf_tf)
+    assert np.allclose(per_point, p[0])
+    assert np.allclose(xyzwpr_from_pose(T_tf_uf), [100, 0, 400, 90, 0, 90])

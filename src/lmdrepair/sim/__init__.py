@@ -16,8 +16,8 @@ import importlib
 # Exports resolve on first use (PEP 562), so `lmdrepair --help` and the other
 # stages do not pay for importing the renderer and scipy.signal.
 _EXPORTS = {
-    "Camera": "camera", "look_at": "camera", "pose_from_xyzwpr": "camera", "radial_pose": "camera",
-    "xyzwpr_from_pose": "camera",
+    "Camera": "camera", "look_at": "camera", "radial_pose": "camera",
+    "pose_from_xyzwpr": "lmdrepair.geometry.frames", "xyzwpr_from_pose": "lmdrepair.geometry.frames",
     "CameraConfig": "config", "InspectionPlan": "config", "PartConfig": "config", "PositionerConfig": "config",
     "ToFConfig": "config", "ToFScanPlan": "config",
     "AngleLog": "positioner", "simulate_rotation": "positioner",
@@ -33,7 +33,8 @@ _EXPORTS = {
 
 def __getattr__(name: str):
     if name in _EXPORTS:
-        return getattr(importlib.import_module(f"lmdrepair.sim.{_EXPORTS[name]}"), name)
+        mod = _EXPORTS[name]
+        return getattr(importlib.import_module(mod if "." in mod else f"lmdrepair.sim.{mod}"), name)
     raise AttributeError(f"module 'lmdrepair.sim' has no attribute {name!r}")
 
 

@@ -19,7 +19,6 @@ import math
 import numpy as np
 
 from lmdrepair.errors import ParameterError
-from lmdrepair.geometry.rotations import matrix_from_wpr, wpr_from_matrix
 from lmdrepair.sim.config import CameraConfig
 
 
@@ -110,19 +109,6 @@ def _pixel_rays(w, h, fx, fy, cx, cy, dist) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ poses
-def pose_from_xyzwpr(x, y, z, w_deg, p_deg, r_deg) -> np.ndarray:
-    """4x4 pose from position (mm) and W, P, R (deg, fixed XYZ, FANUC)."""
-    T = np.eye(4)
-    T[:3, :3] = matrix_from_wpr(w_deg, p_deg, r_deg)
-    T[:3, 3] = [x, y, z]
-    return T
-
-
-def xyzwpr_from_pose(T: np.ndarray) -> list[float]:
-    """Inverse of :func:`pose_from_xyzwpr`: ``[x, y, z, W, P, R]`` (mm, deg)."""
-    return [float(v) for v in np.concatenate([T[:3, 3], wpr_from_matrix(T[:3, :3])])]
-
-
 def radial_pose(theta_deg: float, z_mm: float, distance_from_axis_mm: float, roll_deg: float = 0.0) -> np.ndarray:
     """Camera/sensor pose on a ray toward the Z axis from world angle ``theta_deg``.
 

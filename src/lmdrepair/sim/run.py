@@ -30,7 +30,8 @@ import numpy as np
 
 from lmdrepair.errors import InputError, ParameterError
 from lmdrepair.io.atomic import atomic_output_dir, atomic_write_text
-from lmdrepair.sim.camera import Camera, pose_from_xyzwpr, radial_pose, xyzwpr_from_pose
+from lmdrepair.geometry.frames import pose_from_xyzwpr, xyzwpr_from_pose
+from lmdrepair.sim.camera import Camera, radial_pose
 from lmdrepair.sim.config import CameraConfig, CameraTarget, InspectionPlan, ScanCycle
 from lmdrepair.sim.positioner import simulate_rotation
 from lmdrepair.sim.render import Renderer, Scene

@@ -17,7 +17,8 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from lmdrepair.errors import ParameterError
 from lmdrepair.geometry.rotations import matrix_from_wpr, wpr_from_matrix
-from lmdrepair.sim.camera import radial_pose, xyzwpr_from_pose
+from lmdrepair.geometry.frames import xyzwpr_from_pose
+from lmdrepair.sim.camera import radial_pose
 from lmdrepair.sim.config import ToFConfig, ToFScanPlan, ToFTarget
 from lmdrepair.sim.workpiece import Workpiece
 
