@@ -93,3 +93,20 @@ def test_unknown_suffix(tmp_path):
     f.write_bytes(b"LASF")
     with pytest.raises(InputError, match="unknown point cloud format"):
         read_point_cloud(f)
+
+
+def test_outputs_get_normal_permissions(tmp_path):
+    import os
+    import stat
+
+    from lmdrepair.io.atomic import atomic_output_dir
+
+    mask = os.umask(0o022)
+    try:
+        f = write_point_cloud(tmp_path / "a.ply", PTS)
+        with atomic_output_dir(tmp_path / "out") as d:
+            (d / "x.txt").write_text("x")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(f.stat().st_mode) == 0o644
+    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755
