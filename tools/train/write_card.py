@@ -17,6 +17,10 @@ val = json.loads((T / "eval/neu-det-val/metrics.json").read_text())
 rows = list(csv.DictReader((T / "runs/neu-det/results.csv").open()))
 bench = [json.loads(l) for l in (T / "eval/bench.jsonl").read_text().splitlines() if l.strip()]
 ep = meta["checkpoint"]["epoch"] + 1  # ultralytics stores the 0-based index of the last finished epoch
+if ep <= 0:  # a finished run's stripped best.pt says -1: take the row of best fitness (0.1 mAP50 + 0.9 mAP50-95)
+    key50 = next(k for k in rows[0] if "mAP50(B)" in k)
+    key95 = next(k for k in rows[0] if "mAP50-95(B)" in k)
+    ep = int(max(rows, key=lambda r: 0.1 * float(r[key50]) + 0.9 * float(r[key95]))["epoch"])
 row = next(r for r in rows if int(r["epoch"]) == ep)
 last = rows[-1]
 # results.csv "time" is cumulative within one training session and restarts at a resume
@@ -57,8 +61,8 @@ Training and export need the `train` extra (torch CPU build, ultralytics); nothi
 | classes | {', '.join(meta['names'])} |
 | data | `../shared/datasets/neu-det`: the 1,620 labelled images we have (the project's independent test split is kept elsewhere) |
 | split | `lmdrepair detect dataset` seeded (seed {run['split']['seed']}), stratified by class, 70/20/10: train {run['split']['counts']['train']}, val {run['split']['counts']['val']}, test {run['split']['counts']['test']} images |
-| shipped checkpoint | `best.pt` (best val fitness) at epoch **{ep}** of a planned {meta['checkpoint']['train_args']['epochs']} (training still running) |
-| training so far | {len(rows)} epochs in {hours:.1f} h wall time on a shared 2-core x86-64 VM (Xeon, no GPU), torch {run['environment']['torch']}, ultralytics {run['environment']['ultralytics']}, 2 torch threads, `nice 19` |
+| shipped checkpoint | `best.pt` (best val fitness) at epoch **{ep}** of a planned {meta['checkpoint']['train_args']['epochs']} |
+| training | {len(rows)} epochs in {hours:.1f} h wall time on a shared 2-core x86-64 VM (Xeon, no GPU), torch {run['environment']['torch']}, ultralytics {run['environment']['ultralytics']}, 2 torch threads, `nice 19` |
 | ONNX export check | {len(meta['export_check']['images'])} test images, ONNX vs torch: max box difference {meta['export_check']['max_box_px']:.4f} px, max score difference {meta['export_check']['max_score']:.5f}, unmatched {meta['export_check']['unmatched']} → {'passed' if meta['export_check']['passed'] else 'FAILED'} (limit 1 px / 0.01) |
 
 ### Metrics (ONNX model, `lmdrepair detect val`, no torch)
@@ -103,7 +107,7 @@ lmdrepair detect val --model neu-det /work/lmdrepair-train/data/neu-det/data.yam
 `/work/lmdrepair-train/ship.sh [weights]` does export, test reference (`tests/detect/data/make_neu_ref.py`),
 the tests and both evaluations; `write_card.py` regenerates this page.
 
-### Speed on a stitched map (`bench/detect_bench.py`, 2362×5120, 2 onnxruntime threads, shared 2-core VM; the training run kept using the cores at `nice 19` meanwhile)
+### Speed on a stitched map (`bench/detect_bench.py`, 2362×5120, 2 onnxruntime threads, 2-core VM)
 
 | tile (map px → model px) | tiles | median time | load average during the run |
 |---|---:|---:|---:|
@@ -111,8 +115,8 @@ the tests and both evaluations; `write_card.py` regenerates this page.
 
 Floor ≤ 2 s (thesis: 1.265 s on an RTX 3090, whole map letterboxed to 640 px). At the native pixel scale
 (224-px tiles, 56-px overlap: 434 tiles, 21.8 Mpx of network input for the 12.1-Mpx map) the network alone
-measured 0.34–0.44 s per input megapixel while the cores were shared, so the native scale does not meet the
-floor on this machine; half scale (448-px tiles → 224, 105 tiles) is about 4× cheaper. Which scale fits a map
+measured 0.34–0.44 s per input megapixel while the cores were shared with training; with the cores free the
+native scale took 2.07 s, just over the floor; half scale (448-px tiles → 224, 105 tiles) is about 4× cheaper. Which scale fits a map
 depends on its mm/px versus NEU-DET's; `predict --tile` sets it (`--tile 0`: whole map letterboxed, as the thesis).
 A static INT8 (QDQ) quantization measured 1.65× faster per pixel on this CPU (AVX512-VNNI) but is not shipped
 (its accuracy has not been evaluated).
