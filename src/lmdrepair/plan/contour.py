@@ -20,8 +20,9 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from lmdrepair.plan.clad import clad_axes
 from lmdrepair.plan.mesh import vertex_normals
-from lmdrepair.plan.paths import PathSet
+from lmdrepair.plan.paths import PathSet, intersect_clippers
 
 CONTOUR_OFFSET = 0.4      # contour centre line distance from the region edge, in clad widths
 MAX_RASTER_PIXELS = 6_000_000
@@ -291,9 +292,6 @@ def fill_clads(raster: RegionRaster, top_mm: float, paths_uv: list[np.ndarray], 
     clipper planes of the layer's orientation across it, 0.9 clad widths
     apart, trimmed along the clad to the patch's extent plus half a width.
     """
-    from lmdrepair.plan.clad import clad_axes
-    from lmdrepair.plan.paths import intersect_clippers
-
     mask, gap = uncovered(raster, top_mm, paths_uv, width_mm)
     if not gap.any():
         return PathSet.empty()

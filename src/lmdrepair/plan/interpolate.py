@@ -7,13 +7,6 @@ import numpy as np
 from lmdrepair.plan.paths import PathSet
 
 
-def path_lengths(paths: PathSet) -> np.ndarray:
-    """``(P,)`` 3-D polyline length of each path, mm (unwrapped frame)."""
-    seg = np.linalg.norm(np.diff(paths.points, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    return cum[paths.ptr[1:] - 1] - cum[paths.ptr[:-1]]
-
-
 def resample_paths(paths: PathSet, segment_max_mm: float, min_length_mm: float) -> tuple[PathSet, np.ndarray]:
     """Resample every path at an even interval no longer than ``segment_max_mm``.
 

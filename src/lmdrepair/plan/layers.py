@@ -63,13 +63,22 @@ class LayerSurface:
         return self.top_mm - self.bottom_mm
 
 
-def mesh_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """``(F, 3)`` id of the undirected edge from corner i to corner i+1 of each face."""
+@dataclass(frozen=True)
+class MeshEdges:
+    """Undirected edges of a mesh: ``face_edge`` ``(F, 3)`` id of the edge from corner
+    i to corner i+1 of each face, ``ends`` ``(E, 2)`` its two vertices."""
+
+    face_edge: np.ndarray
+    ends: np.ndarray
+
+
+def mesh_edges(faces: np.ndarray, n_vertices: int) -> MeshEdges:
+    """The edge table of a mesh (computed once, shared by all layers)."""
     a = faces
     b = np.roll(faces, -1, axis=1)
     key = np.minimum(a, b).astype(np.int64) * n_vertices + np.maximum(a, b)
-    _, inv = np.unique(key.ravel(), return_inverse=True)
-    return inv.reshape(faces.shape)
+    uniq, inv = np.unique(key.ravel(), return_inverse=True)
+    return MeshEdges(inv.reshape(faces.shape), np.column_stack([uniq // n_vertices, uniq % n_vertices]))
 
 
 def _band_triangles(h: np.ndarray, faces: np.ndarray, edges: np.ndarray, lo: float, hi: float,
@@ -110,7 +119,7 @@ def _band_triangles(h: np.ndarray, faces: np.ndarray, edges: np.ndarray, lo: flo
     return np.concatenate(tris) if tris else np.empty((0, 3), np.int64)
 
 
-def slice_layer(vertices: np.ndarray, faces: np.ndarray, edges: np.ndarray, lo: float, hi: float,
+def slice_layer(vertices: np.ndarray, faces: np.ndarray, edges: MeshEdges, lo: float, hi: float,
                 index: int) -> LayerSurface:
     """The substrate surface of the layer between planes ``lo`` and ``hi`` (see module doc)."""
     h = vertices[:, 2]
@@ -123,7 +132,7 @@ def slice_layer(vertices: np.ndarray, faces: np.ndarray, edges: np.ndarray, lo: 
     lifted = [faces[below]]
     kept = [faces[within]]
     if cut.any():
-        fc, ec = faces[cut], edges[cut]
+        fc, ec = faces[cut], edges.face_edge[cut]
         lifted.append(_band_triangles(h, fc, ec, -np.inf, lo, nv, 0, 0))
         kept.append(_band_triangles(h, fc, ec, lo, hi, nv, 0, 1))
     lifted_t = np.concatenate(lifted).astype(np.int64)
@@ -138,22 +147,15 @@ def slice_layer(vertices: np.ndarray, faces: np.ndarray, edges: np.ndarray, lo: 
     pos[is_vertex] = vertices[uniq[is_vertex]]
     ck = uniq[~is_vertex] - nv
     e_id, level_is_hi = ck // 2, ck % 2
-    pos[~is_vertex] = _crossing_points(vertices, faces, edges, e_id, np.where(level_is_hi == 1, hi, lo))
+    pos[~is_vertex] = _crossing_points(vertices, edges.ends[e_id], np.where(level_is_hi == 1, hi, lo))
     pos[:, 2] = np.clip(pos[:, 2], lo, hi)  # lift the already-built part onto H[k-1]
     tri = inv.reshape(-1, 3).astype(np.int32)
     return LayerSurface(index, lo, hi, pos, tri, vertex_normals(pos, tri))
 
 
-def _crossing_points(vertices, faces, edges, edge_ids, levels) -> np.ndarray:
-    """Points where edges ``edge_ids`` reach height ``levels``."""
-    n_edges = int(edges.max()) + 1
-    ends = np.empty((n_edges, 2), np.int64)
-    flat_e = edges.ravel()
-    a = faces.ravel()
-    b = np.roll(faces, -1, axis=1).ravel()
-    ends[flat_e, 0] = a
-    ends[flat_e, 1] = b
-    pa, pb = vertices[ends[edge_ids, 0]], vertices[ends[edge_ids, 1]]
+def _crossing_points(vertices: np.ndarray, ends: np.ndarray, levels: np.ndarray) -> np.ndarray:
+    """Points where the edges with vertex pairs ``ends`` ``(K, 2)`` reach height ``levels``."""
+    pa, pb = vertices[ends[:, 0]], vertices[ends[:, 1]]
     dh = pb[:, 2] - pa[:, 2]
     t = (levels - pa[:, 2]) / np.where(dh != 0, dh, 1.0)
     out = pa + t[:, None] * (pb - pa)

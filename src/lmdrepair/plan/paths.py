@@ -12,6 +12,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from lmdrepair.plan.clad import clad_axes
+
 
 @dataclass(frozen=True)
 class PathSet:
@@ -81,8 +83,6 @@ def intersect_clippers(vertices: np.ndarray, faces: np.ndarray, vertex_normals: 
     through their shared edge points, and every path runs toward +d (one
     cladding direction per layer). Paths are ordered by plane, then along d.
     """
-    from lmdrepair.plan.clad import clad_axes
-
     if len(faces) == 0 or len(offsets) == 0:
         return PathSet.empty()
     d, p = clad_axes(orientation_deg)
