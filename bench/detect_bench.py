@@ -58,7 +58,7 @@ def main() -> None:
     det = registry.load(a.model, threads=a.threads)
     img = synthetic_map()
     for tile in a.tile or [det.imgsz, 2 * det.imgsz]:
-        overlap = tile // 4 if a.overlap is None else a.overlap
+        overlap = (det.overlap if tile == det.tile else tile // 4) if a.overlap is None else a.overlap
         predict_tiled(det, img[:600, :600], tile, overlap, a.conf)  # warm-up
         times, n = [], 0
         for _ in range(a.repeat):

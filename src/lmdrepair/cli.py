@@ -8,6 +8,7 @@ import typer
 
 from lmdrepair.detect.cli import app as detect_app
 from lmdrepair.errors import LmdError
+from lmdrepair.inspect.cli import app as inspect_app
 from lmdrepair.plan.cli import register as register_plan
 from lmdrepair.sim.cli import app as sim_app
 
@@ -19,6 +20,7 @@ app = typer.Typer(
 )
 app.add_typer(sim_app, name="sim")
 app.add_typer(detect_app, name="detect")
+app.add_typer(inspect_app, name="inspect")
 register_plan(app)
 
 

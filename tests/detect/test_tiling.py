@@ -7,29 +7,6 @@ from lmdrepair.detect.onnx import Detections
 from lmdrepair.detect.tiling import merge_tiles, predict_tiled, tile_grid
 
 
-class BlobDetector:
-    """Stand-in for OnnxDetector: every bright connected blob of a tile is one detection (class 0),
-    its box clipped to the tile as a real detector's would be, with its contour as polygon."""
-
-    imgsz = 64
-    names = ["damage"]
-
-    def predict_batch(self, imgs, conf=0.25, iou=0.7, max_det=300):
-        import cv2
-
-        out = []
-        for im in imgs:
-            m = (im[..., 0] > 128).astype(np.uint8)
-            n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=4)
-            boxes = np.array([[s[0], s[1], s[0] + s[2], s[1] + s[3]] for s in stats[1:]], float).reshape(-1, 4)
-            polys = []
-            for k in range(1, n):
-                cnts, _ = cv2.findContours((lab == k).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-                polys.append(cnts[0].reshape(-1, 2).astype(float))
-            out.append(Detections(boxes, np.full(len(boxes), 0.9), np.zeros(len(boxes), np.int64), polys))
-        return out
-
-
 def _image(rects, h=150, w=200):
     img = np.zeros((h, w, 3), np.uint8)
     for x1, y1, x2, y2 in rects:
@@ -52,8 +29,8 @@ def test_tile_grid_covers_image():
         (5, 5, 20, 20),  # inside one tile
     ],
 )
-def test_box_across_seams_comes_out_once(rect):
-    dets = predict_tiled(BlobDetector(), _image([rect]), tile=64, overlap=16)
+def test_box_across_seams_comes_out_once(rect, blob):
+    dets = predict_tiled(blob(), _image([rect]), tile=64, overlap=16)
     assert len(dets) == 1
     np.testing.assert_allclose(dets.boxes[0], rect, atol=1)
     poly = dets.polygons[0]
@@ -61,10 +38,10 @@ def test_box_across_seams_comes_out_once(rect):
     assert poly[:, 0].max() == pytest.approx(rect[2] - 1, abs=1.5)
 
 
-def test_neighbours_in_the_overlap_stay_apart():
+def test_neighbours_in_the_overlap_stay_apart(blob):
     # two blobs 4 px apart, both inside the 16-px strip shared by tiles 0 and 1 (x 45..61)
     rects = [(46, 10, 52, 40), (56, 10, 60, 40)]
-    dets = predict_tiled(BlobDetector(), _image(rects), tile=64, overlap=16)
+    dets = predict_tiled(blob(), _image(rects), tile=64, overlap=16)
     assert len(dets) == 2
     got = sorted(dets.boxes.tolist())
     np.testing.assert_allclose(got, rects, atol=1)
@@ -88,8 +65,8 @@ from hypothesis import strategies as st  # noqa: E402
 @settings(max_examples=40, deadline=None)
 @given(x=st.integers(0, 180), y=st.integers(0, 130), w=st.integers(3, 120), h=st.integers(3, 100),
        overlap=st.sampled_from([8, 16, 24]))
-def test_any_single_defect_comes_out_once(x, y, w, h, overlap):
+def test_any_single_defect_comes_out_once(x, y, w, h, overlap, blob):
     rect = (x, y, min(x + w, 200), min(y + h, 150))
-    dets = predict_tiled(BlobDetector(), _image([rect]), tile=64, overlap=overlap)
+    dets = predict_tiled(blob(), _image([rect]), tile=64, overlap=overlap)
     assert len(dets) == 1
     np.testing.assert_allclose(dets.boxes[0], rect, atol=1)

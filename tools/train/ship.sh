@@ -10,7 +10,8 @@ export YOLO_CONFIG_DIR=$TRAIN_DIR/yolo-config
 M=$REPO/src/lmdrepair/models/neu-det.onnx
 mkdir -p exports eval
 cp "$W" exports/shipped.pt
-nice -n 5 venv/bin/lmdrepair detect export exports/shipped.pt --out "$M" --sample-dir data/neu-det/images/test --n-samples 48
+nice -n 5 venv/bin/lmdrepair detect export exports/shipped.pt --out "$M" --sample-dir data/neu-det/images/test --n-samples 48 \
+  --card tile=224 --card overlap=32 --card conf=0.25
 nice -n 5 venv/bin/python "$REPO/tests/detect/data/make_neu_ref.py" exports/shipped.pt \
   data/neu-det/images/test/crazing_105.jpg data/neu-det/images/test/patches_107.jpg data/neu-det/images/test/scratches_103.jpg
 cd "$REPO"

@@ -32,6 +32,8 @@ def dataset(
     classes: Optional[str] = typer.Option(None, help="Comma-separated class names (default: from the data)."),
     tile: int = typer.Option(640, help="Mask layout: tile size, px."),
     overlap: int = typer.Option(64, help="Mask layout: tile overlap, px."),
+    empty_fraction: float = typer.Option(1.0, min=0.0, max=1.0,
+                                         help="Mask layout: fraction of tiles without damage to keep."),
 ) -> None:
     """Convert a labelled folder to a YOLO dataset with a seeded stratified split."""
     from lmdrepair.detect import dataset as ds
@@ -40,7 +42,7 @@ def dataset(
     fr = _fractions(split)
     names = [c.strip() for c in classes.split(",")] if classes else None
     if (src / "masks").is_dir() and not (src / "annotations").is_dir():
-        summary = ds.convert_masks(src, out, fr, seed, names or ("damage",), tile, overlap)
+        summary = ds.convert_masks(src, out, fr, seed, names or ("damage",), tile, overlap, empty_fraction)
     elif (src / "annotations").is_dir() or (src / "images").is_dir():
         summary = ds.convert_voc(src, out, fr, seed, names)
     else:
@@ -63,30 +65,46 @@ def train(
     workers: int = typer.Option(2, min=0),
     threads: Optional[int] = typer.Option(None, help="torch CPU threads (default: all cores)."),
     resume: bool = typer.Option(False, "--resume", help="Continue <project>/<name>/weights/last.pt."),
+    hyp: Optional[list[str]] = typer.Option(None, "--set", help="Extra ultralytics train argument KEY=VALUE "
+                                            "(YAML value), e.g. --set flipud=0.5; repeatable."),
 ) -> None:
     """Train a YOLO detector/segmenter from its YAML, offline (needs the train extra)."""
     from lmdrepair.detect import train as tr
 
     run = tr.train(data, project, name, model, epochs, imgsz, batch, seed, device, workers, resume=resume,
-                   threads=threads)
+                   threads=threads, extra=tr.parse_overrides(hyp or []))
     typer.echo(f"{run}: training done (weights/best.pt, weights/last.pt, lmdrepair_run.json)")
 
 
 @app.command()
 def val(
-    data: Path = typer.Argument(..., help="NEU-DET-layout folder, YOLO data.yaml / dataset folder."),
-    model: str = typer.Option("neu-det", help="Shipped model name or .onnx path."),
+    data: Path = typer.Argument(..., help="NEU-DET-layout folder, YOLO data.yaml / dataset folder, or a "
+                                "mask-layout folder of whole surface maps (images/ + masks/, e.g. `sim map-set`)."),
+    model: Optional[str] = typer.Option(None, help="Shipped model name or .onnx path (default: neu-det; "
+                                        "wear for surface maps)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for metrics.json, per_class.md, PNGs."),
     split: str = typer.Option("test", help="Split of a data.yaml."),
-    conf: float = typer.Option(0.25, help="Operating score threshold (precision, recall, confusion matrix)."),
+    conf: Optional[float] = typer.Option(None, help="Operating score threshold (precision, recall, confusion "
+                                         "matrix); default: the model's card, else 0.25."),
     iou: float = typer.Option(0.7, help="NMS IoU."),
+    px_per_mm: Optional[float] = typer.Option(None, help="Surface maps without truth JSON: their scale, px/mm."),
 ) -> None:
     """Evaluate an ONNX model (no torch): P, R, mAP@0.5, mAP@0.5:0.95, per-class AP, plots."""
     from lmdrepair.detect import registry
     from lmdrepair.detect.val import per_class_table, validate
 
-    det = registry.load(model)
-    m = validate(det, data, out, split, conf, iou)
+    if (data / "masks").is_dir() and not (data / "annotations").is_dir():
+        from lmdrepair.detect.mapval import per_kind_table, validate_maps
+        from lmdrepair.progress import progress_callback
+
+        det = registry.load(model or "wear")
+        with progress_callback("validating maps") as cb:
+            m = validate_maps(det, data, out, conf, px_per_mm, progress=cb)
+        typer.echo(per_kind_table(m))
+        typer.echo(f"{m['images']} maps, {m['seconds_per_map']:.2f} s/map" + (f"; wrote {out}" if out else ""))
+        return
+    det = registry.load(model or "neu-det")
+    m = validate(det, data, out, split, det.conf if conf is None else conf, iou)
     typer.echo(per_class_table(m))
     typer.echo(f"{m['images']} images, {m['seconds_per_image'] * 1000:.1f} ms/image" + (f"; wrote {out}" if out else ""))
 
@@ -96,10 +114,11 @@ def predict(
     images: list[Path] = typer.Argument(..., help="Image file(s) of any size."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder: <stem>.json and <stem>.png per image."),
     model: str = typer.Option("neu-det", help="Shipped model name or .onnx path."),
-    conf: float = typer.Option(0.25, help="Score threshold."),
+    conf: Optional[float] = typer.Option(None, help="Score threshold (default: the model card's, else 0.25)."),
     iou: float = typer.Option(0.7, help="NMS IoU within a tile."),
-    tile: Optional[int] = typer.Option(None, help="Tile size px (default: model imgsz; 0 = whole image letterboxed)."),
-    overlap: Optional[int] = typer.Option(None, help="Tile overlap px (default: tile/4)."),
+    tile: Optional[int] = typer.Option(None, help="Tile size px (default: the model card's tile, else its imgsz; "
+                                       "0 = whole image letterboxed)."),
+    overlap: Optional[int] = typer.Option(None, help="Tile overlap px (default: the model card's, else tile/4)."),
     merge_iou: float = typer.Option(0.5, help="IoU within the shared strip to merge detections across tiles."),
     png: bool = typer.Option(True, help="Write the annotated PNG."),
 ) -> None:
@@ -109,7 +128,8 @@ def predict(
 
     det = registry.load(model)
     for im in images:
-        doc = predict_file(det, im, out / f"{im.stem}.json", conf, iou, tile, overlap, merge_iou, png)
+        doc = predict_file(det, im, out / f"{im.stem}.json", det.conf if conf is None else conf, iou, tile, overlap,
+                           merge_iou, png)
         typer.echo(f"{im}: {len(doc['detections'])} detections in {doc['seconds']:.2f} s -> {out / (im.stem + '.json')}")
 
 
@@ -121,6 +141,8 @@ def export(
     samples: list[Path] = typer.Option([], "--sample", help="Images to check ONNX against torch on (repeatable)."),
     sample_dir: Optional[Path] = typer.Option(None, help="Folder of check images (--n-samples spread over it)."),
     n_samples: int = typer.Option(16, help="How many images of --sample-dir."),
+    card: Optional[list[str]] = typer.Option(None, "--card", help="Operating point KEY=VALUE for the model card "
+                                             "(px_per_mm, tile, overlap, conf); repeatable."),
 ) -> None:
     """Export to ONNX and check against torch: same boxes within 1 px / 0.01 score (needs the train extra)."""
     from lmdrepair.detect import train as tr
@@ -131,7 +153,7 @@ def export(
     if sample_dir is not None:
         found = list_images(sample_dir)
         files += found[:: max(1, len(found) // max(n_samples, 1))][:n_samples]
-    report = tr.export_onnx(weights, out, imgsz, files)
+    report = tr.export_onnx(weights, out, imgsz, files, card=tr.parse_overrides(card or []))
     typer.echo(f"{out}: exported; check on {len(report['images'])} images: max box diff {report['max_box_px']:.3f} px, "
                f"max score diff {report['max_score']:.4f}, unmatched {report['unmatched']}")
     if files and not report["passed"]:

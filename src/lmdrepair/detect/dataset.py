@@ -304,12 +304,18 @@ def tile_origins(length: int, tile: int, overlap: int) -> np.ndarray:
 
 def load_mask_folder(
     src: str | Path, classes: Sequence[str] = ("damage",), tile: int = 640, overlap: int = 64,
+    empty_fraction: float = 1.0, seed: int = 0,
 ) -> tuple[list[Annotation], dict[str, np.ndarray]]:
     """Read a mask-layout folder and cut every map into ``tile``-px tiles with polygons.
 
     Returns tile annotations (image path ``<stem>_y<row>_x<col>.png``, coordinates in the tile)
     and the tile pixels by tile name. Every image needs ``masks/<stem>.png``.
+    ``empty_fraction`` of the tiles without any instance are kept (seeded draw), so sound
+    surface does not swamp the damage in training.
     """
+    if not 0.0 <= empty_fraction <= 1.0:
+        raise ParameterError(f"empty_fraction must lie in 0..1, got {empty_fraction}")
+    keep_rng = np.random.default_rng(seed)
     import cv2
 
     from lmdrepair.detect.imageio import read_image
@@ -351,6 +357,8 @@ def load_mask_folder(
                         raise InputError(f"{jpath}: unknown class {name!r}")
                     cls.append(classes.index(name))
                 pl = [q for _, q in polys]
+                if not pl and keep_rng.random() >= empty_fraction:
+                    continue
                 boxes = np.array([[q[:, 0].min(), q[:, 1].min(), q[:, 0].max() + 1, q[:, 1].max() + 1] for q in pl],
                                  np.float64).reshape(-1, 4)
                 name = f"{p.stem}_y{y0}_x{x0}.png"
@@ -361,9 +369,9 @@ def load_mask_folder(
 
 def convert_masks(
     src: str | Path, out: str | Path, fractions: Sequence[float] = (0.7, 0.2, 0.1), seed: int = 0,
-    classes: Sequence[str] = ("damage",), tile: int = 640, overlap: int = 64,
+    classes: Sequence[str] = ("damage",), tile: int = 640, overlap: int = 64, empty_fraction: float = 1.0,
 ) -> dict:
     """Mask layout ``src`` → YOLO segmentation dataset of tiles in ``out``."""
-    anns, pixels = load_mask_folder(src, classes, tile, overlap)
+    anns, pixels = load_mask_folder(src, classes, tile, overlap, empty_fraction, seed)
     sources = {a.image.stem: a.image.stem.rsplit("_y", 1)[0] for a in anns}
     return write_yolo(anns, classes, out, fractions, seed, segmentation=True, images=pixels, sources=sources)

@@ -265,6 +265,12 @@ class OnnxDetector:
             raise InputError(f"{self.path}: not a YOLO detector for {self.nc} classes (output has {ch} channels)")
         fixed = inputs[0].shape[0]
         self.max_batch = fixed if isinstance(fixed, int) else 64
+        # operating point of a shipped model (its card): the map scale it was trained at (px/mm),
+        # its tile and overlap (px) and the score threshold chosen on validation maps
+        self.px_per_mm = float(meta["px_per_mm"]) if meta.get("px_per_mm") else None
+        self.tile = int(meta.get("tile") or self.imgsz)
+        self.overlap = int(meta.get("overlap") if meta.get("overlap") is not None else self.tile // 4)
+        self.conf = float(meta.get("conf", 0.25))
 
     def _metadata(self) -> dict:
         meta: dict = {}

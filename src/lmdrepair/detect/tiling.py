@@ -108,11 +108,16 @@ def predict_tiled(
 ) -> Detections:
     """Detect in an (H, W, 3) uint8 image of any size by tiles; returns merged detections (image px).
 
-    ``tile`` defaults to the model's ``imgsz`` (no rescaling), ``overlap`` to a quarter tile.
-    An image no larger than one tile is run as a single letterboxed tile.
+    ``tile`` defaults to the model card's tile (else its ``imgsz``: no rescaling), ``overlap``
+    to the card's overlap for that tile, else a quarter tile. An image no larger than one
+    tile is run as a single letterboxed tile.
     """
-    tile = int(tile or det.imgsz)
-    overlap = int(tile // 4 if overlap is None else overlap)
+    card_tile = int(getattr(det, "tile", None) or det.imgsz)
+    tile = int(tile or card_tile)
+    if overlap is None:
+        overlap = getattr(det, "overlap", None) if tile == card_tile else None
+        overlap = tile // 4 if overlap is None else overlap
+    overlap = int(overlap)
     if tile < 16 or not 0 <= overlap < tile:
         raise ParameterError(f"--tile {tile} / --overlap {overlap}: need tile >= 16 and 0 <= overlap < tile")
     H, W = img.shape[:2]
@@ -131,3 +136,77 @@ def predict_tiled(
         return all_d.take(np.argsort(-all_d.scores, kind="stable")[:max_det])
     merged = merge_tiles(all_d, windows, np.concatenate(tile_of), merge_iou)
     return merged.take(np.arange(min(len(merged), max_det)))
+
+
+def _drop_wrapped_duplicates(d: Detections, width: int, pad: int) -> Detections:
+    """Detections on a map padded by ``pad`` wrapped columns → each defect once (see :func:`predict_map`)."""
+    if len(d) == 0:
+        return d
+    b = d.boxes.copy()
+    inside_pad = b[:, 0] >= width  # wholly in the copied columns: seen again at the left edge
+    crossing = (b[:, 0] < width) & (b[:, 2] > width)
+    keep = ~inside_pad
+    left = np.nonzero(keep & ~crossing & (b[:, 0] < pad))[0]
+    for j in np.nonzero(crossing)[0]:
+        if len(left) == 0:
+            break
+        # a left-edge piece of a defect that the crossing box also covers, shifted one turn
+        sx0, sx1 = b[left, 0] + width, b[left, 2] + width
+        ix = np.clip(np.minimum(sx1, b[j, 2]) - np.maximum(sx0, b[j, 0]), 0, None)
+        iy = np.clip(np.minimum(b[left, 3], b[j, 3]) - np.maximum(b[left, 1], b[j, 1]), 0, None)
+        own = np.maximum((b[left, 2] - b[left, 0]) * (b[left, 3] - b[left, 1]), 1e-9)
+        dup = (ix * iy / own >= 0.5) & (d.classes[left] == d.classes[j])
+        keep[left[dup]] = False
+        left = left[~dup]
+    # a band round the whole turn comes out longer than the turn: clip it to one turn
+    full = keep & (b[:, 2] - b[:, 0] >= width)
+    b[full, 0], b[full, 2] = 0.0, float(width)
+    out = Detections(b, d.scores, d.classes, d.polygons, d.masks).take(np.nonzero(keep)[0])
+    if out.polygons:
+        out.polygons = [p if bx[2] - bx[0] < width else np.clip(p, [0, -np.inf], [width, np.inf])
+                        for p, bx in zip(out.polygons, out.boxes)]
+    return out
+
+
+def predict_map(
+    det: OnnxDetector, img: np.ndarray, px_per_mm: float | None = None, *, conf: float | None = None,
+    iou: float = 0.7, merge_iou: float = 0.5, full_turn: bool = False, max_det: int = 3000,
+) -> Detections:
+    """Detect damage on an unwrapped surface map; boxes and polygons in the map's pixels.
+
+    When the model card gives the scale it was trained at (``det.px_per_mm``) and the
+    map's ``px_per_mm`` is known, the map is resampled to the model's scale first, then
+    tiled with the model's ``tile``/``overlap``. ``conf`` defaults to the model's operating
+    threshold. ``full_turn``: the map's columns cover exactly 360°, so its right edge
+    continues at its left edge; the first tile's worth of columns is appended on the right
+    and a defect across the seam comes out once, as one box whose ``x2`` may exceed the
+    map width (it wraps) — a band round the whole turn gets ``x1 = 0, x2 = width``.
+    """
+    import cv2
+
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ParameterError(f"surface map must be (H, W[, 3]) uint8, got {img.shape} {img.dtype}")
+    conf = det.conf if conf is None else float(conf)
+    scale = 1.0
+    if det.px_per_mm and px_per_mm:
+        if not (px_per_mm > 0 and np.isfinite(px_per_mm)):
+            raise ParameterError(f"px_per_mm must be a positive number, got {px_per_mm}")
+        scale = det.px_per_mm / float(px_per_mm)
+    H, W = img.shape[:2]
+    work = img
+    if abs(scale - 1.0) > 1e-6:
+        size = (max(1, int(round(W * scale))), max(1, int(round(H * scale))))
+        work = cv2.resize(img, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    sx, sy = work.shape[1] / W, work.shape[0] / H
+    w_work = work.shape[1]
+    pad = min(det.tile, w_work) if full_turn else 0
+    if pad:
+        work = np.concatenate([work, work[:, :pad]], axis=1)
+    d = predict_tiled(det, work, det.tile, det.overlap, conf, iou, merge_iou, max_det)
+    if pad:
+        d = _drop_wrapped_duplicates(d, w_work, pad)
+    if sx != 1.0 or sy != 1.0:
+        d = Detections(d.boxes / [sx, sy, sx, sy], d.scores, d.classes, [p / [sx, sy] for p in d.polygons])
+    return d

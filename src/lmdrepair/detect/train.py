@@ -138,6 +138,17 @@ def _environment() -> dict[str, Any]:
     }
 
 
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["flipud=0.5", "mosaic=1"]`` → ``{"flipud": 0.5, "mosaic": 1}`` (values parsed as YAML)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ParameterError(f"--set {item!r}: expected KEY=VALUE")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
 def train(
     data: str | Path,
     project: str | Path,
@@ -213,6 +224,7 @@ def train(
 def export_onnx(
     weights: str | Path, out: str | Path, imgsz: int | None = None, samples: list[Path] | None = None,
     opset: int = 17, check_px: float = 1.0, check_score: float = 0.01, conf: float = 0.25,
+    card: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Export ``weights`` (.pt) to ONNX at ``out`` + ``<out>.json`` metadata; check it against torch.
 
@@ -220,6 +232,8 @@ def export_onnx(
     torch model through ultralytics on each sample image (same letterbox size); every
     torch box must have an ONNX box of the same class within ``check_px`` px and
     ``check_score`` score. Returns the check report (also stored in the JSON).
+    ``card`` adds operating-point keys to the JSON (``px_per_mm``, ``tile``, ``overlap``, ``conf``;
+    see :class:`lmdrepair.detect.onnx.OnnxDetector`).
     """
     import numpy as np
 
@@ -238,7 +252,8 @@ def export_onnx(
     tmp = Path(model.export(format="onnx", imgsz=size, opset=opset, simplify=False, dynamic=True, half=False,
                             device="cpu", nms=False))
     names = [model.names[i] for i in sorted(model.names)]
-    meta = {"names": names, "imgsz": size, "task": model.task, "source": str(weights.resolve()), "opset": opset}
+    meta = {"names": names, "imgsz": size, "task": model.task, "source": str(weights.resolve()), "opset": opset,
+            **(card or {})}
     ckpt = getattr(model, "ckpt", None) or {}
     if ckpt:
         targs = ckpt.get("train_args") or {}

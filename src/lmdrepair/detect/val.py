@@ -180,10 +180,12 @@ def predict_file(
     else:
         dets = predict_tiled(det, img, tile, overlap, conf, iou, merge_iou)
     dt = time.perf_counter() - t0
-    t = int(tile if tile is not None else det.imgsz)
+    t = int(tile if tile is not None else det.tile)
+    if overlap is None:
+        overlap = det.overlap if t == det.tile else t // 4
     doc = {
         "image": str(image), "width": int(img.shape[1]), "height": int(img.shape[0]), "model": str(det.path),
-        "classes": det.names, "tile": t, "overlap": int(t // 4 if overlap is None else overlap) if t else 0,
+        "classes": det.names, "tile": t, "overlap": int(overlap) if t else 0,
         "conf": conf, "detections": dets.to_json(det.names),
     }
     atomic_write_text(out, json.dumps(doc, indent=1) + "\n")

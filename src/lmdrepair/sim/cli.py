@@ -201,3 +201,20 @@ def surface_map(
         atomic_write_bytes(stage / "labels.png", cv2.imencode(".png", labels)[1].tobytes())
         atomic_write_text(stage / "annotations.json", json.dumps(m.annotations(), indent=1))
     typer.echo(f"wrote {out}: {m.image.shape[1]} x {m.image.shape[0]} px, {len(m.masks)} defect mask(s)")
+
+
+@app.command("map-set")
+def map_set(
+    out: Path = typer.Option(..., "--out", "-o", help="output folder (images/, masks/, truth/)"),
+    count: int = typer.Option(100, min=1, help="number of random parts / maps"),
+    seed: int = typer.Option(0, help="first seed (map k uses seed + k for its part, look and lighting)"),
+    px_per_mm: float = typer.Option(3.0, help="map resolution along arc and axis, px/mm"),
+) -> None:
+    """Random damaged parts rendered as unwrapped maps with instance masks (detector training / test set)."""
+    from lmdrepair.progress import progress_callback
+    from lmdrepair.sim.mapset import write_map_set
+
+    with progress_callback("rendering maps") as cb:
+        s = write_map_set(out, count, seed, px_per_mm, progress=cb)
+    kinds = ", ".join(f"{k} {v}" for k, v in sorted(s["kinds"].items()))
+    typer.echo(f"wrote {out}: {s['maps']} maps, {s['instances']} instances ({kinds})")

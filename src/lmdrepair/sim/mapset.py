@@ -1,0 +1,190 @@
+"""Seeded sets of random damaged parts and their unwrapped surface maps (training and test data).
+
+:func:`random_part` draws a part (radius, length) with one to four defects of
+random kind, size, depth and profile that do not overlap; :func:`map_labels`
+turns a :class:`~lmdrepair.sim.surface_map.SurfaceMap` into one instance-id
+image (a pit band is one instance: the convex hull of its pits, the region a
+repair has to cover); :func:`write_map_set` writes the mask layout read by
+``lmdrepair detect dataset`` and ``lmdrepair detect val``::
+
+    images/<stem>.png        unwrapped map (grey or RGB)
+    masks/<stem>.png         uint16 instance ids (0 = sound surface)
+    masks/<stem>.json        {"<id>": "damage"}
+    truth/<stem>.json        part config, map geometry, render settings, per-defect boxes/polygons
+
+Each map's seam (column 0) sits in the largest angular gap between the
+defects, as SPEC section 2 fixes for unwrapping, so no partial-circumference
+defect is cut in two.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from lmdrepair.errors import ParameterError
+from lmdrepair.sim.config import PartConfig, validated
+from lmdrepair.sim.surface_map import SurfaceMap, render_surface_map
+from lmdrepair.sim.workpiece import Workpiece
+
+CLASS_NAME = "damage"
+KIND_WEIGHTS = {"wear": 0.4, "groove": 0.25, "pits": 0.2, "ring": 0.15}
+PROFILES = ("smooth", "cosine", "flat")
+
+
+def _defect(kind: str, R: float, L: float, rng: np.random.Generator) -> dict:
+    u = rng.uniform
+    seed = int(rng.integers(0, 2 ** 31 - 1))
+    prof = str(rng.choice(PROFILES))
+    if kind == "wear":
+        a, b = u(3.0, min(22.0, 0.6 * R)), u(3.0, min(30.0, 0.3 * L))
+        return {"kind": "wear", "theta_deg": u(0, 360), "z_mm": u(b + 2, L - b - 2), "semi_arc_mm": a,
+                "semi_axial_mm": b, "depth_mm": u(0.4, 2.0), "rotation_deg": u(-90, 90), "profile": prof, "seed": seed}
+    if kind == "groove":
+        along = "z" if rng.random() < 0.5 else "theta"
+        length = u(10.0, min(70.0, 0.6 * L if along == "z" else 1.2 * R))
+        width = u(2.0, 10.0)
+        half_z = length / 2 if along == "z" else width / 2
+        return {"kind": "groove", "theta_deg": u(0, 360), "z_mm": u(half_z + 2, L - half_z - 2), "along": along,
+                "length_mm": length, "width_mm": width, "depth_mm": u(0.3, 1.5), "profile": prof, "seed": seed}
+    if kind == "ring":
+        w = u(3.0, 15.0)
+        return {"kind": "ring", "z_mm": u(w / 2 + 2, L - w / 2 - 2), "width_mm": w, "depth_mm": u(0.3, 1.0),
+                "profile": prof, "seed": seed}
+    w = u(5.0, 20.0)
+    span = 360.0 if rng.random() < 0.2 else u(25.0, 200.0)
+    pit_r = u(0.8, 2.5)
+    # enough pits that the band reads as a band: about one per 4 pit areas, at least 8
+    area = w * math.radians(span) * R
+    count = int(np.clip(rng.uniform(0.03, 0.12) * area / (pit_r * pit_r), 8, 400))
+    return {"kind": "pits", "z_mm": u(w / 2 + 3, L - w / 2 - 3), "width_mm": w, "theta_start_deg": u(0, 360),
+            "theta_span_deg": span, "count": count, "pit_radius_mm": pit_r, "depth_mm": u(0.3, 1.0), "seed": seed}
+
+
+def _overlaps(f, others, gap_mm: float) -> bool:
+    for g in others:
+        if f.z_min - gap_mm > g.z_max or g.z_min - gap_mm > f.z_max:
+            continue
+        if f.full_circumference or g.full_circumference:
+            return True
+        dth = abs((f.theta_c - g.theta_c + math.pi) % (2 * math.pi) - math.pi)
+        if dth <= f.half_theta + g.half_theta + gap_mm / f.R:
+            return True
+    return False
+
+
+def random_part(seed: int, *, max_defects: int = 4, radius_mm: tuple[float, float] = (20.0, 80.0),
+                length_mm: tuple[float, float] = (60.0, 220.0)) -> PartConfig:
+    """A random damaged part: radius and length drawn in the given ranges (mm), 1..``max_defects`` defects
+    that stay ≥ 3 mm apart and inside the part."""
+    if max_defects < 1:
+        raise ParameterError(f"max_defects must be >= 1, got {max_defects}")
+    rng = np.random.default_rng([seed, 0x3A9])
+    R = float(rng.uniform(*radius_mm))
+    L = float(rng.uniform(*length_mm))
+    kinds, p = list(KIND_WEIGHTS), np.array(list(KIND_WEIGHTS.values()))
+    want = int(rng.integers(1, max_defects + 1))
+    defects, feats = [], []
+    for _ in range(40 * want):
+        if len(defects) == want:
+            break
+        d = _defect(str(rng.choice(kinds, p=p / p.sum())), R, L, rng)
+        try:
+            trial = Workpiece(validated(PartConfig, {"radius_mm": R, "length_mm": L, "defects": [d]}, "random part"))
+        except ParameterError:
+            continue
+        f = trial.features[0]
+        if not _overlaps(f, feats, 3.0):
+            defects.append(d)
+            feats.append(f)
+    cfg = {"name": f"random-{seed}", "radius_mm": R, "length_mm": L, "defects": defects,
+           "appearance": {"seed": int(rng.integers(0, 2 ** 31 - 1))}}
+    return validated(PartConfig, cfg, "random part")
+
+
+def seam_theta_deg(part: Workpiece) -> float:
+    """Start angle (deg) of the unwrapped map: the middle of the largest gap between partial defects."""
+    spans = [(f.theta_c - f.half_theta, f.theta_c + f.half_theta) for f in part.features if not f.full_circumference]
+    if not spans:
+        return 0.0
+    starts = np.mod([s for s, _ in spans], 2 * math.pi)
+    ends = starts + np.array([e - s for s, e in spans])
+    order = np.argsort(starts)
+    starts, ends = starts[order], ends[order]
+    # sweep the sorted arcs once, tracking the furthest end reached, to find the widest free gap
+    best_gap, best_mid = -1.0, 0.0
+    reach = ends[0]
+    for s, e in zip(np.append(starts[1:], starts[0] + 2 * math.pi), np.append(ends[1:], np.inf)):
+        if s - reach > best_gap:
+            best_gap, best_mid = s - reach, 0.5 * (s + reach)
+        reach = max(reach, e)
+    return float(math.degrees(best_mid) % 360.0)
+
+
+def map_labels(m: SurfaceMap) -> np.ndarray:
+    """Instance-id image (H, W) uint16 of a surface map: defect i → i + 1; a pit band → its pits' convex hull."""
+    labels = np.zeros(m.image.shape[:2], np.uint16)
+    for i, (mk, kind) in enumerate(zip(m.masks, m.kinds)):
+        if not mk.any():
+            continue
+        if kind == "pits":
+            pts = np.column_stack(np.nonzero(mk)[::-1]).astype(np.int32)
+            hull = cv2.convexHull(pts)
+            mk = np.zeros(mk.shape, np.uint8)
+            cv2.fillPoly(mk, [hull], 1)
+            mk = mk.astype(bool)
+        labels[mk & (labels == 0)] = i + 1
+    return labels
+
+
+def render_random_map(seed: int, px_per_mm: float = 3.0, rgb: bool | None = None) -> tuple[PartConfig, SurfaceMap]:
+    """Random part ``seed`` rendered with varied look at ``px_per_mm``; ``rgb=None`` draws grey or colour."""
+    cfg = random_part(seed)
+    wp = Workpiece(cfg)
+    if rgb is None:
+        rgb = bool(np.random.default_rng([seed, 0x5EA]).random() < 0.5)
+    m = render_surface_map(wp, px_per_mm, seed=seed, vary=True, rgb=rgb, theta0_deg=seam_theta_deg(wp))
+    return cfg, m
+
+
+def write_map_set(out: str | Path, count: int, seed: int = 0, px_per_mm: float = 3.0,
+                  progress: Callable[[int, int], None] | None = None) -> dict:
+    """Write ``count`` random maps (seeds ``seed .. seed+count-1``) in the mask layout under ``out``.
+
+    ``out`` is written atomically (staged, then renamed). Returns a summary dict.
+    """
+    from lmdrepair.io.atomic import atomic_output_dir
+
+    if count < 1:
+        raise ParameterError(f"count must be >= 1, got {count}")
+    if not (0.5 <= px_per_mm <= 20):
+        raise ParameterError(f"px_per_mm must lie in 0.5..20, got {px_per_mm}")
+    n_inst = 0
+    kinds: dict[str, int] = {}
+    with atomic_output_dir(Path(out)) as stage:
+        for sub in ("images", "masks", "truth"):
+            (stage / sub).mkdir()
+        for k in range(count):
+            s = seed + k
+            cfg, m = render_random_map(s, px_per_mm)
+            labels = map_labels(m)
+            stem = f"map_{s:06d}"
+            img = m.image[:, :, ::-1] if m.image.ndim == 3 else m.image
+            cv2.imwrite(str(stage / "images" / f"{stem}.png"), img)
+            cv2.imwrite(str(stage / "masks" / f"{stem}.png"), labels)
+            ids = [int(i) for i in np.unique(labels) if i]
+            (stage / "masks" / f"{stem}.json").write_text(json.dumps({str(i): CLASS_NAME for i in ids}))
+            ann = m.annotations()
+            ann["part"] = cfg.model_dump(mode="json")
+            (stage / "truth" / f"{stem}.json").write_text(json.dumps(ann, indent=1))
+            n_inst += len(ids)
+            for kd in m.kinds:
+                kinds[kd] = kinds.get(kd, 0) + 1
+            if progress:
+                progress(k + 1, count)
+    return {"maps": count, "instances": n_inst, "kinds": kinds, "px_per_mm": px_per_mm, "seeds": [seed, seed + count - 1]}

@@ -1,0 +1,80 @@
+"""Random damaged parts and map sets: valid, non-overlapping, seam in a gap, deterministic files."""
+
+import hashlib
+import math
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lmdrepair.cli import main
+from lmdrepair.errors import ParameterError
+from lmdrepair.sim.mapset import map_labels, random_part, render_random_map, seam_theta_deg, write_map_set
+from lmdrepair.sim.workpiece import Workpiece
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10 ** 6))
+def test_random_part_is_valid_and_defects_keep_apart(seed):
+    cfg = random_part(seed)
+    wp = Workpiece(cfg)  # raises on a defect outside the part or too wide
+    assert 1 <= len(wp.features) <= 4
+    for i, f in enumerate(wp.features):
+        assert 0 <= f.z_min and f.z_max <= wp.length_mm
+        for g in wp.features[i + 1:]:
+            apart_z = f.z_min - 3 > g.z_max or g.z_min - 3 > f.z_max
+            dth = abs((f.theta_c - g.theta_c + math.pi) % (2 * math.pi) - math.pi)
+            apart_t = not (f.full_circumference or g.full_circumference) and dth > f.half_theta + g.half_theta
+            assert apart_z or apart_t
+    assert random_part(seed) == cfg
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10 ** 6))
+def test_seam_lies_outside_every_partial_defect(seed):
+    wp = Workpiece(random_part(seed))
+    t0 = math.radians(seam_theta_deg(wp))
+    for f in wp.features:
+        if not f.full_circumference:
+            assert abs((t0 - f.theta_c + math.pi) % (2 * math.pi) - math.pi) > f.half_theta
+
+
+def test_pit_band_label_is_one_filled_region():
+    seed = next(s for s in range(200) if any(d.kind == "pits" for d in random_part(s).defects))
+    _, m = render_random_map(seed, 3.0)
+    labels = map_labels(m)
+    k = m.kinds.index("pits")
+    region = (labels == k + 1).astype(np.uint8)
+    n, _ = cv2.connectedComponents(region)
+    assert n == 2  # background + one region
+    assert region.sum() > 1.5 * m.masks[k].sum()  # the hull covers the sound metal between pits
+
+
+def test_write_map_set_layout_and_determinism(tmp_path):
+    s = write_map_set(tmp_path / "a", 3, seed=5)
+    write_map_set(tmp_path / "b", 3, seed=5)
+    assert s["maps"] == 3 and s["instances"] >= 3
+    for sub in ("images", "masks", "truth"):
+        names = sorted(p.name for p in (tmp_path / "a" / sub).iterdir())
+        assert names == sorted(p.name for p in (tmp_path / "b" / sub).iterdir())
+        for n in names:
+            h = lambda root: hashlib.sha256((root / sub / n).read_bytes()).hexdigest()  # noqa: E731
+            assert h(tmp_path / "a") == h(tmp_path / "b")
+    lab = cv2.imread(str(tmp_path / "a" / "masks" / "map_000005.png"), cv2.IMREAD_UNCHANGED)
+    assert lab.dtype == np.uint16 and lab.max() >= 1
+
+
+def test_bad_count_and_scale_are_refused(tmp_path):
+    with pytest.raises(ParameterError, match="count"):
+        write_map_set(tmp_path / "x", 0)
+    with pytest.raises(ParameterError, match="px_per_mm"):
+        write_map_set(tmp_path / "x", 1, px_per_mm=0.0)
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_map_set(tmp_path, capsys):
+    assert main(["sim", "map-set", "-o", str(tmp_path / "m"), "--count", "2", "--seed", "1"]) == 0
+    assert "2 maps" in capsys.readouterr().out
+    assert len(list((tmp_path / "m" / "images").glob("*.png"))) == 2
