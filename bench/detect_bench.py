@@ -1,6 +1,12 @@
-"""ONNX inference time of the NEU-DET detector on one 2362×5120 stitched map (thesis case 1), 2 threads.
+"""ONNX inference time of the detectors on one 2362×5120 stitched map (thesis case 1), 2 threads.
 
     python bench/detect_bench.py [--model neu-det] [--threads 2] [--repeat 3] [--tile N ...] [--overlap N]
+    python bench/detect_bench.py --wear [--repeat 3]
+
+``--wear`` times what ``lmdrepair inspect localize`` runs: the wear model on a virtual-cell
+surface map of thesis size (2362 columns round the turn × 5120 rows along z at the thesis's
+6.08 px/mm: a case-1 part of radius 61.8 mm and length 842 mm), resampled to the model's
+scale, tiled, merged and seam-aware (:func:`lmdrepair.detect.tiling.predict_map`).
 
 The map is synthetic (seeded grey texture with scratches and pits); the time covers tiling,
 letterboxing, onnxruntime, decoding, NMS and cross-tile merging — what `lmdrepair detect
@@ -42,6 +48,37 @@ def synthetic_map(h: int = 2362, w: int = 5120, seed: int = 0) -> np.ndarray:
     return np.repeat(g[..., None], 3, axis=2)
 
 
+def wear_bench(repeat: int, threads: int, model: str) -> None:
+    from lmdrepair.detect import registry
+    from lmdrepair.detect.tiling import predict_map, tile_grid
+    from lmdrepair.sim import Workpiece, preset_part, render_surface_map
+
+    ppm = 6.08
+    cfg = preset_part("case1").model_copy(update={"radius_mm": 2362 / (2 * np.pi * ppm), "length_mm": 5120 / ppm})
+    part = Workpiece(cfg)
+    t0 = time.perf_counter()
+    m = render_surface_map(part, ppm, seed=0, vary=True)
+    render_s = time.perf_counter() - t0
+    det = registry.load(model, threads=threads)
+    img = np.repeat(m.image[..., None], 3, axis=2)
+    predict_map(det, img[:600, :600], ppm)  # warm-up
+    times, n = [], 0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        d = predict_map(det, img, ppm, full_turn=True)
+        times.append(time.perf_counter() - t0)
+        n = len(d)
+    s = det.px_per_mm / ppm if det.px_per_mm else 1.0
+    h, w = int(round(img.shape[0] * s)), int(round(img.shape[1] * s))
+    print(json.dumps({
+        "bench": "wear_map_localize", "model": str(det.path), "threads": threads,
+        "map_px": [int(img.shape[1]), int(img.shape[0])], "map_px_per_mm": ppm, "model_px_per_mm": det.px_per_mm,
+        "tiles": int(len(tile_grid(h, w + min(det.tile, w), det.tile, det.overlap))), "detections": n,
+        "median_s": round(statistics.median(times), 3), "times_s": [round(t, 3) for t in times], "floor_s": 2.0,
+        "render_s": round(render_s, 2), "loadavg": [round(v, 2) for v in os.getloadavg()], "cpu_count": os.cpu_count(),
+    }), flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="neu-det")
@@ -50,7 +87,11 @@ def main() -> None:
     ap.add_argument("--tile", type=int, nargs="*", default=None, help="tile sizes, map px (default: imgsz, 2*imgsz)")
     ap.add_argument("--overlap", type=int, default=None)
     ap.add_argument("--conf", type=float, default=0.25)
+    ap.add_argument("--wear", action="store_true", help="time the localize path of the wear model instead")
     a = ap.parse_args()
+    if a.wear:
+        wear_bench(a.repeat, a.threads, "wear" if a.model == "neu-det" else a.model)
+        return
 
     from lmdrepair.detect import registry
     from lmdrepair.detect.tiling import predict_tiled, tile_grid

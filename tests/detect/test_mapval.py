@@ -91,3 +91,19 @@ def test_garbled_truth_is_named(tmp_path):
     (src / "truth" / "m0.json").write_text("{not json")
     with pytest.raises(InputError, match="m0.json: garbled map truth"):
         load_map_truth(src / "images" / "m0.png", src / "masks", src / "truth")
+
+
+def test_sweep_rows_threshold_choice_and_ap_by_hand():
+    from lmdrepair.detect.mapval import choose_threshold, interpolated_ap, sweep_rows
+
+    # 4 true defects; at 0.2: 4 detections, 3 right; at 0.5: 3 detections, 2 right; at 0.7: 1 right of 1
+    rows = sweep_rows(np.array([0.2, 0.5, 0.7]), np.array([3, 2, 1]), np.array([4, 3, 1]), 4)
+    by = {r["conf"]: r for r in rows}
+    assert by[0.2]["recall"] == 0.75 and by[0.2]["precision"] == 0.75 and by[0.2]["false_positives"] == 1
+    assert by[0.5]["missed"] == 2 and by[0.7]["precision"] == 1.0
+    assert choose_threshold(rows, min_recall=0.7) == 0.2
+    assert choose_threshold(rows, min_recall=0.9) == 0.2  # none reach it: best recall
+    assert choose_threshold([by[0.5], by[0.7]], min_recall=0.2) == 0.5  # F1 .57 vs .4
+    # envelope: precision 1.0 up to recall .25, .75 up to .75, 0 beyond: (26 * 1 + 50 * .75) / 101
+    ap = interpolated_ap(np.array([0.75, 0.5, 0.25]), np.array([0.75, 2 / 3, 1.0]))
+    assert ap == pytest.approx((26 * 1.0 + 50 * 0.75) / 101)

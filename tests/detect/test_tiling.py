@@ -70,3 +70,23 @@ def test_any_single_defect_comes_out_once(x, y, w, h, overlap, blob):
     dets = predict_tiled(blob(), _image([rect]), tile=64, overlap=overlap)
     assert len(dets) == 1
     np.testing.assert_allclose(dets.boxes[0], rect, atol=1)
+
+
+def test_merge_hysteresis_keeps_extent_and_ignores_junk():
+    from lmdrepair.detect.tiling import TileDetections
+
+    windows = np.array([[0, 0, 64, 64], [48, 0, 112, 64], [96, 0, 160, 64]])
+    # one defect over three tiles: pieces score 0.8, 0.2 (below conf 0.3, above half of it) and 0.7
+    boxes = np.array([[30, 10, 64, 30], [48, 10, 112, 30], [96, 10, 130, 30],
+                      [48, 10, 112, 40]], float)  # + a junk box at 0.05 in the middle tile, reaching lower
+    scores = np.array([0.8, 0.2, 0.7, 0.05])
+    raw = TileDetections(Detections(boxes, scores, np.zeros(4, np.int64), []), windows,
+                         np.array([0, 1, 2, 1]), 160)
+    d = raw.merged(0.3)
+    assert len(d) == 1
+    np.testing.assert_allclose(d.boxes[0], [30, 10, 130, 30])
+    assert d.scores[0] == 0.8
+    # without hysteresis the middle piece is dropped and the defect falls apart in two
+    assert len(raw.merged(0.3, member_ratio=1.0)) == 2
+    # with a floor low enough to let the junk in, it grows the box
+    assert raw.merged(0.3, member_ratio=0.1).boxes[0][3] == 40

@@ -46,6 +46,79 @@ floor_ok = test["map50"] >= 0.70
 bench_rows = "\n".join(
     f"| {b['tile']} px → {224} ({b['scale']}×) | {b['tiles']} | {b['median_s']:.2f} s | {', '.join(map(str, b['loadavg']))} |"
     for b in bench)
+
+def wear_section() -> str:
+    """Section 2 of the card, from the shipped wear model and its evaluations (empty note if not shipped)."""
+    wmeta_path = MAIN / "src/lmdrepair/models/wear.json"
+    if not wmeta_path.is_file():
+        return "## 2. Wear segmenter for stitched maps — not shipped yet\n"
+    wmeta = json.loads(wmeta_path.read_text())
+    wrun = json.loads((T / "runs/wear/lmdrepair_run.json").read_text())
+    wrows = list(csv.DictReader((T / "runs/wear/results.csv").open()))
+    wtimes = [float(r["time"]) for r in wrows]
+    whours = (sum(a for a, b in zip(wtimes, wtimes[1:]) if b < a) + wtimes[-1]) / 3600
+    evals = {k: json.loads((T / f"eval/{k}/metrics.json").read_text())
+             for k in ("wear-val", "wear-test-maps", "wear-test-maps-608") if (T / f"eval/{k}/metrics.json").is_file()}
+    wbench = [json.loads(l) for l in (T / "eval/bench-wear.jsonl").read_text().splitlines() if l.strip()] \
+        if (T / "eval/bench-wear.jsonl").is_file() else []
+    label = {"wear-val": "validation maps (threshold chosen here), seeds 200000–200079, 3 px/mm",
+             "wear-test-maps": "**fresh test maps**, seeds 300000–300149, 3 px/mm",
+             "wear-test-maps-608": "**fresh test maps**, seeds 400000–400059, 6.08 px/mm (thesis scale, resampled)"}
+    rows = ["| map set | maps | instances | box mAP@0.5 % | mAP@0.5:0.95 % | P % | R % | wear | groove | ring | pits | mask IoU % |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for k, m in evals.items():
+        kr = m["per_kind_recall"]
+        kinds = " | ".join(pct(kr[x]["recall"]) if x in kr else "–" for x in ("wear", "groove", "ring", "pits"))
+        rows.append(f"| {label[k]} | {m['images']} | {m['instances']} | {pct(m['map50'])} | {pct(m['map50_95'])} | "
+                    f"{pct(m['precision'])} | {pct(m['recall'])} | {kinds} | {pct(m['mask_iou_mean'])} |")
+    test = evals.get("wear-test-maps", {})
+    ok = test and test["map50"] >= 0.90 and test["recall"] >= 0.95
+    brows = "\n".join(f"| {b['map_px'][0]}×{b['map_px'][1]} at {b['map_px_per_mm']} px/mm → {b['model_px_per_mm']} px/mm | "
+                      f"{b['tiles']} | {b['median_s']:.2f} s | {', '.join(map(str, b['loadavg']))} |" for b in wbench)
+    targs = wrun["args"]
+    extra = {k: targs[k] for k in ("time", "flipud", "fliplr", "close_mosaic") if k in targs}
+    return f"""## 2. `wear` — damage segmenter for stitched surface maps (default of `inspect localize` and the demo)
+
+| | |
+|---|---|
+| architecture | YOLO11n-seg (`yolo11n-seg.yaml`), built from the YAML, **no pretrained weights** |
+| class | `damage` (one class: wear cavities, grooves, ring wear, pit bands) |
+| operating point (`wear.json`) | maps resampled to **{wmeta['px_per_mm']} px/mm**, {wmeta['tile']}-px tiles with {wmeta['overlap']}-px overlap, merged across tiles and across the 0°/360° seam; score threshold **{wmeta['conf']}** ({wmeta.get('conf_chosen_on', '')}) |
+| data | `lmdrepair sim map-set --count 420 --seed 100000 --px-per-mm 3.0`: 420 random parts (radius 20–80 mm, length 60–220 mm, 1–4 non-overlapping defects of random kind, size, depth and profile), each rendered with its own texture, defect look, light direction, gain and noise, grey or colour; a pit band's label is the convex hull of its pits |
+| tiles | `lmdrepair detect dataset <maps> --tile 256 --overlap 64 --empty-fraction 0.2 --split 0.92,0.08,0`: train {wrun['split']['counts']['train']}, val {wrun['split']['counts']['val']} tiles, split by map |
+| training | {len(wrows)} epochs in {whours:.1f} h on the 2-core VM (imgsz 256, batch 16, {', '.join(f'{k}={v}' for k, v in extra.items())}), shipped `best.pt` |
+| ONNX export check | {len(wmeta['export_check']['images'])} val tiles: max box difference {wmeta['export_check']['max_box_px']:.4f} px, max score difference {wmeta['export_check']['max_score']:.5f}, unmatched {wmeta['export_check']['unmatched']} → {'passed' if wmeta['export_check']['passed'] else 'FAILED'} |
+
+### Metrics on whole maps (`lmdrepair detect val <map set> --model wear`, ONNX, no torch)
+
+Each map is run whole, the way `localize` runs it; a true defect counts as found when one predicted box
+overlaps its box with IoU ≥ 0.5 (one-to-one); recall per kind at the operating threshold; mask IoU of the
+found instances (predicted polygon against the true mask).
+
+{chr(10).join(rows)}
+
+**Floor (fresh seeded maps: ≥ 90 % box mAP@0.5, ≥ 95 % recall at the operating threshold): {'reached' if ok else 'NOT reached'}.**
+Reproduce: `lmdrepair sim map-set -o maps --count 150 --seed 300000 && lmdrepair detect val maps --model wear --out eval`
+(`per_kind.md` there also has precision/recall at every threshold from 0.1 to 0.9).
+
+### Speed (`bench/detect_bench.py --wear`: the localize path on a thesis-size map)
+
+| map | tiles | median time | load average |
+|---|---:|---:|---:|
+{brows}
+
+### Commands
+
+```bash
+lmdrepair sim map-set -o /work/lmdrepair-train/data/wear-maps --count 420 --seed 100000 --px-per-mm 3.0
+lmdrepair detect dataset /work/lmdrepair-train/data/wear-maps -o /work/lmdrepair-train/data/wear-seg \\
+    --split 0.92,0.08,0 --seed 0 --tile 256 --overlap 64 --empty-fraction 0.2
+tools/train/train_wear.sh            # yolo11n-seg, imgsz 256, --set time=1.35 flipud=0.5 close_mosaic=4; --resume continues
+tools/train/ship_wear.sh             # export + check, threshold on validation maps, test reference, fresh-map evaluations, bench
+```
+"""
+
+
 card = f"""# Shipped models
 
 Models live in `src/lmdrepair/models/` (package data) and are run with onnxruntime only;
@@ -121,11 +194,7 @@ depends on its mm/px versus NEU-DET's; `predict --tile` sets it (`--tile 0`: who
 A static INT8 (QDQ) quantization measured 1.65× faster per pixel on this CPU (AVX512-VNNI) but is not shipped
 (its accuracy has not been evaluated).
 
-## 2. Wear segmenter for stitched maps — not shipped yet
-
-Depends on the virtual cell's unwrapped maps. The pipeline is in place and smoke-tested end to end on
-synthetic maps (mask layout → `detect dataset` tiles with polygons → `detect train --model yolo11n-seg.yaml`
-→ `detect export` → `detect predict` polygons / `detect val` box metrics).
+{wear_section()}
 """
 (MAIN / "docs/models.md").write_text(card)
 print("wrote docs/models.md")

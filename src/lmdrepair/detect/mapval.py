@@ -9,6 +9,13 @@ model's scale, tiled, merged, seam-aware for full-turn maps); its ground truth i
 one box per instance id. Metrics are box P/R at the model's operating threshold,
 AP@0.5 and AP@0.5:0.95, recall per defect kind, and the mask IoU of every found
 instance (predicted polygon against the true mask).
+
+The APs describe what ships: cross-tile merging runs *after* thresholding (as in
+``localize``), so the set of merged boxes depends on the threshold. The tiles run once,
+at the lowest threshold; for every threshold of :data:`SWEEP_THRESHOLDS` the kept
+detections are merged and matched (one-to-one by score, per IoU threshold), giving one
+(recall, precision) point each; AP is the 101-point interpolated area under the
+precision envelope of those points, as in COCO.
 """
 
 from __future__ import annotations
@@ -24,13 +31,40 @@ import numpy as np
 
 from lmdrepair.detect.dataset import list_images
 from lmdrepair.detect.imageio import read_image
-from lmdrepair.detect.metrics import ImageResult, evaluate
+from lmdrepair.detect.metrics import IOU_THRESHOLDS, ImageResult, match_image
 from lmdrepair.detect.onnx import Detections, OnnxDetector, box_iou
 from lmdrepair.errors import InputError
 from lmdrepair.io.atomic import atomic_output_dir
 
-# scores down to this enter the APs (lower ones only cost merge time on whole maps)
-AP_MIN_SCORE = 0.01
+# the thresholds at which the deployed (merge-after-threshold) system is evaluated
+SWEEP_THRESHOLDS = np.round(np.arange(0.02, 0.99, 0.02), 2)
+
+
+def sweep_rows(thresholds: np.ndarray, tp50: np.ndarray, n_det: np.ndarray, n_gt: int) -> list[dict]:
+    """Box precision, recall and F1 (IoU ≥ 0.5) per threshold from true-positive and detection counts."""
+    rows = []
+    for t, tp, nd in zip(thresholds, tp50, n_det):
+        p = tp / nd if nd else 1.0
+        r = tp / n_gt if n_gt else 1.0
+        rows.append({"conf": float(t), "precision": float(p), "recall": float(r),
+                     "f1": float(2 * p * r / (p + r)) if p + r else 0.0,
+                     "false_positives": int(nd - tp), "missed": int(n_gt - tp)})
+    return rows
+
+
+def interpolated_ap(recall: np.ndarray, precision: np.ndarray) -> float:
+    """101-point interpolated AP of (recall, precision) operating points (any order)."""
+    rp = np.linspace(0, 1, 101)
+    best = [precision[recall >= r - 1e-12].max() if (recall >= r - 1e-12).any() else 0.0 for r in rp]
+    return float(np.mean(best))
+
+
+def choose_threshold(sweep: list[dict], min_recall: float = 0.97) -> float:
+    """The threshold of best F1 among those with recall ≥ ``min_recall`` (else best recall, then fewest FPs)."""
+    ok = [r for r in sweep if r["recall"] >= min_recall]
+    if not ok:
+        return max(sweep, key=lambda r: (r["recall"], r["conf"]))["conf"]
+    return max(ok, key=lambda r: (r["f1"], r["conf"]))["conf"]
 
 
 @dataclass
@@ -111,15 +145,15 @@ def validate_maps(
 ) -> dict:
     """Run ``det`` on every map of a mask-layout folder; JSON-ready metrics (fractions in [0, 1]).
 
-    ``conf`` (default: the model's operating threshold) sets P, R and the recalls per kind;
-    ``px_per_mm`` gives the scale of maps that have no truth JSON. With ``out``, writes
-    ``metrics.json``, ``per_kind.md``, ``pr_curve.png`` and the first ``annotate`` maps as
-    ``maps/<stem>.png`` (truth green, predictions red) there, atomically.
+    ``conf`` (default: the model's operating threshold) sets P, R, the recalls per kind and
+    the mask IoUs; ``px_per_mm`` gives the scale of maps that have no truth JSON. With
+    ``out``, writes ``metrics.json``, ``per_kind.md``, ``pr_curve.png`` and the first
+    ``annotate`` maps as ``maps/<stem>.png`` (truth green, predictions red) there, atomically.
     """
     import cv2
 
     from lmdrepair.detect import plots
-    from lmdrepair.detect.tiling import predict_map
+    from lmdrepair.detect.tiling import map_tile_detections
 
     src = Path(src)
     images = list_images(src / "images") if (src / "images").is_dir() else []
@@ -129,18 +163,30 @@ def validate_maps(
     if "damage" not in det.names:
         raise InputError(f"{det.path}: model has no class 'damage' ({', '.join(det.names)})")
     cls = det.names.index("damage")
-    results, kinds_found, mask_ious, drawn = [], {}, [], {}
+    grid = SWEEP_THRESHOLDS
+    tp_counts = np.zeros((len(grid), len(IOU_THRESHOLDS)))
+    det_counts = np.zeros(len(grid))
+    n_gt = n_op_tp = n_op_det = 0
+    kinds_found, mask_ious, drawn = {}, [], {}
     t0 = time.perf_counter()
     for k, p in enumerate(images):
         truth = load_map_truth(p, src / "masks", src / "truth")
         img = read_image(p)
         if img.shape[:2] != truth.labels.shape:
             raise InputError(f"{p}: mask size {truth.labels.shape[::-1]} differs from image {img.shape[1::-1]}")
-        d = predict_map(det, img, truth.px_per_mm or px_per_mm, conf=AP_MIN_SCORE, full_turn=truth.full_turn)
-        d = d.take(np.nonzero(d.classes == cls)[0])
-        results.append(ImageResult(truth.boxes, np.full(len(truth.ids), cls, np.int64), d.boxes, d.scores, d.classes))
-        op = d.scores >= conf
-        hit = (box_iou(truth.boxes, d.boxes[op]) >= 0.5).any(1) if op.any() else np.zeros(len(truth.ids), bool)
+        raw = map_tile_detections(det, img, truth.px_per_mm or px_per_mm, conf=min(grid[0], conf),
+                                  full_turn=truth.full_turn)
+        gt_cls = np.full(len(truth.ids), cls, np.int64)
+        n_gt += len(truth.ids)
+        for i, t in enumerate(grid):
+            d_t = raw.merged(t, polygons=False)
+            tp_counts[i] += match_image(ImageResult(truth.boxes, gt_cls, d_t.boxes, d_t.scores, d_t.classes)).sum(0)
+            det_counts[i] += len(d_t)
+        d = raw.merged(conf)
+        tp_op = match_image(ImageResult(truth.boxes, gt_cls, d.boxes, d.scores, d.classes), np.array([0.5]))[:, 0]
+        n_op_tp += int(tp_op.sum())
+        n_op_det += len(d)
+        hit = (box_iou(truth.boxes, d.boxes) >= 0.5).any(1) if len(d) else np.zeros(len(truth.ids), bool)
         for kind, h in zip(truth.kinds, hit):
             n, f = kinds_found.get(kind, (0, 0))
             kinds_found[kind] = (n + 1, f + int(h))
@@ -149,25 +195,32 @@ def validate_maps(
             vis = img.copy()
             for b in truth.boxes.astype(int):
                 cv2.rectangle(vis, (b[0], b[1]), (b[2] - 1, b[3] - 1), (0, 200, 0), 2)
-            drawn[p.stem] = plots.annotate(vis, d.take(np.nonzero(op)[0]), det.names)
+            drawn[p.stem] = plots.annotate(vis, d, det.names)
         if progress:
             progress(k + 1, len(images))
     dt = time.perf_counter() - t0
-    m = evaluate(results, det.names, conf)
-    curves = m.pop("curves")
-    m.pop("confusion_matrix")
-    m["per_kind_recall"] = {k: {"instances": n, "found": f, "recall": f / n} for k, (n, f) in sorted(kinds_found.items())}
-    m["mask_iou_mean"] = float(np.mean(mask_ious)) if mask_ious else float("nan")
-    m["mask_iou_median"] = float(np.median(mask_ious)) if mask_ious else float("nan")
-    m["model"] = str(det.path)
-    m["data"] = str(src)
-    m["evaluation"] = "whole maps via predict_map (model scale, tiles, seam-aware); box IoU >= 0.5"
+    recall = tp_counts / max(n_gt, 1)
+    precision = np.where(det_counts[:, None] > 0, tp_counts / np.maximum(det_counts[:, None], 1), 1.0)
+    aps = np.array([interpolated_ap(recall[:, j], precision[:, j]) for j in range(len(IOU_THRESHOLDS))])
+    m = {
+        "images": len(images), "instances": int(n_gt), "conf": conf,
+        "precision": n_op_tp / n_op_det if n_op_det else 1.0, "recall": n_op_tp / max(n_gt, 1),
+        "map50": float(aps[0]), "map50_95": float(aps.mean()),
+        "per_kind_recall": {k: {"instances": n, "found": f, "recall": f / n} for k, (n, f) in sorted(kinds_found.items())},
+        "mask_iou_mean": float(np.mean(mask_ious)) if mask_ious else float("nan"),
+        "mask_iou_median": float(np.median(mask_ious)) if mask_ious else float("nan"),
+        "threshold_sweep": sweep_rows(grid, tp_counts[:, 0], det_counts, n_gt),
+        "model": str(det.path), "data": str(src),
+        "evaluation": "whole maps via predict_map (model scale, tiles, seam-aware), merged after thresholding; "
+                      "box IoU >= 0.5; AP over the thresholds of the sweep",
+    }
     if out is not None:
         with atomic_output_dir(Path(out)) as stage:
             (stage / "metrics.json").write_text(json.dumps(m, indent=1) + "\n")
             (stage / "per_kind.md").write_text(per_kind_table(m) + "\n")
-            (stage / "pr_curve.png").write_bytes(plots.pr_png({"damage": curves["damage"]},
-                                                              {"damage": m["per_class"]["damage"]}, m["map50"]))
+            order = np.argsort(recall[:, 0], kind="stable")
+            (stage / "pr_curve.png").write_bytes(plots.pr_png({"damage": (recall[order, 0], precision[order, 0])},
+                                                              {"damage": {"ap50": m["map50"]}}, m["map50"]))
             if drawn:
                 (stage / "maps").mkdir()
                 for stem, png in drawn.items():
@@ -184,4 +237,8 @@ def per_kind_table(m: dict) -> str:
     rows += ["", f"maps {m['images']}, instances {m['instances']}, threshold {m['conf']:.3g}: "
              f"P {100 * m['precision']:.1f} %, R {100 * m['recall']:.1f} %, box mAP@0.5 {100 * m['map50']:.1f} %, "
              f"mAP@0.5:0.95 {100 * m['map50_95']:.1f} %, mask IoU mean {100 * m['mask_iou_mean']:.1f} %"]
+    rows += ["", "| threshold | P % | R % | F1 % | false positives | missed |", "|---:|---:|---:|---:|---:|---:|"]
+    for r in m.get("threshold_sweep", [])[4::5]:
+        rows.append(f"| {r['conf']:.2f} | {100 * r['precision']:.1f} | {100 * r['recall']:.1f} | {100 * r['f1']:.1f} | "
+                    f"{r['false_positives']} | {r['missed']} |")
     return "\n".join(rows)
