@@ -20,9 +20,10 @@ def run_demo(out: Path, seed: int = 0) -> None:
        ring case's Table 4.3 parameters: tool-paths, plan.json, layers, figures.
     2. ``out/virtual_cell/``: the virtual cell's small part (four kinds of
        damage): its unwrapped surface map, the wear model's localized regions
-       (``defects.json`` + PNG), a simulated ToF zigzag scan over the largest
-       repairable region, and its repair plan; ``scan_vs_truth.json`` compares
-       the localization and the scanned cavity with the exact ground truth.
+       (``defects.json`` + PNG), and for every repairable partial region a
+       simulated ToF zigzag scan over it and its repair plan
+       (``region_<k>/``); ``scan_vs_truth.json`` compares the localization
+       and the scanned cavities with the exact ground truth.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -58,40 +59,57 @@ def _virtual_cell(out: Path, seed: int, model: str = "wear") -> None:
     doc = defects_document(defects, smap, model, det.conf, str(out / "surface_map.png"))
     write_localization(out / "defects.json", img, dets, defects, doc, det.names)
     matches = match_localized(defects, truth)
-    # 3. ToF zigzag over the largest repairable partial region (what the cell would repair first)
-    cands = [d for d in defects if d.repairable and not d.full_circumference]
-    if not cands:
+    # 3.-4. every repairable partial region: ToF zigzag over it (+ margin), then its repair plan
+    targets = [d for d in defects if d.repairable and not d.full_circumference]
+    if not targets:
         raise LmdError(f"virtual cell: model {model} localized no repairable region on the demo part")
-    target = max(cands, key=lambda d: d.area_mm2)
-    margin_mm = 3.0
-    dtheta = np.degrees(margin_mm / smap.radius_mm)
-    plan = zigzag_tof_plan(part, (target.theta_min_deg - dtheta) % 360.0, (target.theta_max_deg + dtheta) % 360.0,
-                           max(target.z_min_mm - margin_mm, 0.0), min(target.z_max_mm + margin_mm, part.length_mm),
-                           step_mm=1.0, resolution_deg=1.0)
-    readings = run_tof_plan(part, plan, seed=seed)
-    points = readings.points_part_frame()
-    write_point_cloud(out / "tof_scan.pcd", points)
-    # 4. repair plan of the scanned region
     cfg = load_config(overrides=dict(clad_height_mm=0.6, clad_width_mm=3.0, max_pitch_mm=2.2,
                                      clad_orientation_deg=0, path_segment_min_mm=1.0, path_segment_max_mm=3.0))
-    result = run_plan(out / "tof_scan.pcd", out / "plan", cfg)
-    r = np.hypot(points[:, 0], points[:, 1])
-    hit = next((row for row in matches if row["index"] == target.index and row["found"]), None)
+    margin_mm = 3.0
+    dtheta = np.degrees(margin_mm / smap.radius_mm)
+    repairs = []
+    for target in targets:
+        folder = out / f"region_{target.index}"
+        folder.mkdir(parents=True, exist_ok=True)
+        plan = zigzag_tof_plan(part, (target.theta_min_deg - dtheta) % 360.0,
+                               (target.theta_max_deg + dtheta) % 360.0, max(target.z_min_mm - margin_mm, 0.0),
+                               min(target.z_max_mm + margin_mm, part.length_mm), step_mm=1.0, resolution_deg=1.0)
+        readings = run_tof_plan(part, plan, seed=seed)
+        points = readings.points_part_frame()
+        write_point_cloud(folder / "tof_scan.pcd", points)
+        result = run_plan(folder / "tof_scan.pcd", folder / "plan", cfg)
+        r = np.hypot(points[:, 0], points[:, 1])
+        hit = next((row for row in matches if row["index"] == target.index and row["found"]), None)
+        repairs.append({
+            "region": target.index, "truth_id": None if hit is None else hit["id"],
+            "kind": None if hit is None else hit["kind"],
+            "tof_readings": int(len(readings.valid)), "valid_readings": int(readings.valid.sum()),
+            "truth_max_depth_mm": None if hit is None else truth["defects"][hit["id"]]["max_depth_mm"],
+            "scanned_max_depth_mm": round(float(r.max() - r.min()), 4),
+            "planned_building_edge_mm": round(result.building_edge_mm, 4),
+            "layers": result.n_layers, "processing_paths": result.toolpaths.n_paths,
+        })
     summary = {
         "localized_regions": len(defects),
         "truth_defects": len(truth["defects"]),
         "truth_found": sum(row["found"] for row in matches),
         "localization": matches,
-        "scanned_region": target.index,
-        "scanned_truth_id": None if hit is None else hit["id"],
-        "tof_readings": int(len(readings.valid)),
-        "valid_readings": int(readings.valid.sum()),
-        "scan_points": int(len(points)),
-        "truth_max_depth_mm": None if hit is None else truth["defects"][hit["id"]]["max_depth_mm"],
-        "scanned_max_depth_mm": round(float(r.max() - r.min()), 4),
-        "planned_building_edge_mm": round(result.building_edge_mm, 4),
-        "layers": result.n_layers,
-        "processing_paths": result.toolpaths.n_paths,
+        "repairs": repairs,
     }
     atomic_write_text(out / "scan_vs_truth.json", json.dumps(summary, indent=2) + "\n")
     atomic_write_text(out / "ground_truth.json", json.dumps(truth, indent=2) + "\n")
+    _print_localization(matches, {t.index for t in targets}, out)
+
+
+def _print_localization(matches: list[dict], scanned: set[int], out: Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"virtual cell: localization vs ground truth -> {out}")
+    for col in ("true defect", "found", "box IoU", "centre error (mm)", "scanned + planned"):
+        t.add_column(col)
+    for row in matches:
+        err = f"{row['centre_error_mm']:.2f}" if row.get("centre_error_mm") is not None else "–"
+        t.add_row(f"{row['id']} {row['kind']}", "yes" if row["found"] else "no", f"{row['iou']:.2f}", err,
+                  "yes" if row["index"] in scanned and row["found"] else "")
+    Console(stderr=True).print(t)

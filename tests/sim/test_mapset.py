@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from lmdrepair.cli import main
 from lmdrepair.errors import ParameterError
-from lmdrepair.sim.mapset import map_labels, random_part, render_random_map, seam_theta_deg, write_map_set
+from lmdrepair.sim.mapset import map_instances, random_part, render_random_map, seam_theta_deg, write_map_set
 from lmdrepair.sim.workpiece import Workpiece
 
 
@@ -41,15 +41,36 @@ def test_seam_lies_outside_every_partial_defect(seed):
             assert abs((t0 - f.theta_c + math.pi) % (2 * math.pi) - math.pi) > f.half_theta
 
 
-def test_pit_band_label_is_one_filled_region():
-    seed = next(s for s in range(200) if any(d.kind == "pits" for d in random_part(s).defects))
-    _, m = render_random_map(seed, 3.0)
-    labels = map_labels(m)
+def _pit_map(seed_from, want):
+    for s in range(seed_from, seed_from + 400):
+        cfg = random_part(s)
+        if any(d.kind == "pits" and want(d) for d in cfg.defects):
+            return render_random_map(s, 3.0)
+    raise AssertionError("no such part")
+
+
+def test_dense_pit_band_is_one_filled_region():
+    _, m = _pit_map(0, lambda d: d.count >= 40 and d.theta_span_deg < 360)
+    labels, defect_of = map_instances(m)
     k = m.kinds.index("pits")
-    region = (labels == k + 1).astype(np.uint8)
-    n, _ = cv2.connectedComponents(region)
-    assert n == 2  # background + one region
-    assert region.sum() > 1.5 * m.masks[k].sum()  # the hull covers the sound metal between pits
+    assert defect_of.count(k) == 1
+    region = labels == defect_of.index(k) + 1
+    assert cv2.connectedComponents(region.astype(np.uint8))[0] == 2  # background + one region
+    assert region.sum() > 1.5 * m.masks[k].sum()  # hulls cover the sound metal between linked pits
+    assert (region | ~m.masks[k]).all()  # every pit pixel is in a region
+
+
+def test_linked_pits_far_apart_are_separate_regions_and_other_defects_one_each():
+    _, m = _pit_map(0, lambda d: d.count <= 10 and d.theta_span_deg > 90)
+    labels, defect_of = map_instances(m, link_mm=5.0)
+    k = m.kinds.index("pits")
+    assert defect_of.count(k) >= 2
+    for i, kind in enumerate(m.kinds):
+        if kind != "pits" and m.masks[i].any():
+            assert defect_of.count(i) == 1
+    # a longer link joins some of them
+    _, joined = map_instances(m, link_mm=25.0)
+    assert 1 <= joined.count(k) < defect_of.count(k)
 
 
 def test_write_map_set_layout_and_determinism(tmp_path):

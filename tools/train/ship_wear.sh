@@ -1,12 +1,12 @@
 #!/bin/bash
-# Export the wear segmenter, choose its operating threshold on validation maps, ship it,
+# Export the wear segmenter (round 2: fine-tuned), choose its operating threshold on validation maps, ship it,
 # make the test reference, and evaluate it on fresh seeded virtual-cell maps.
 #   tools/train/ship_wear.sh [weights.pt]      (default $TRAIN_DIR/runs/wear/weights/best.pt)
 set -euo pipefail
 REPO=$(cd "$(dirname "$0")/../.." && pwd)
 TRAIN_DIR=${TRAIN_DIR:-/work/lmdrepair-train}
 cd "$TRAIN_DIR"
-W=${1:-runs/wear/weights/best.pt}
+W=${1:-runs/wear2/weights/best.pt}
 export YOLO_CONFIG_DIR=$TRAIN_DIR/yolo-config
 M=$REPO/src/lmdrepair/models/wear.onnx
 L=$REPO/.venv/bin/lmdrepair
@@ -24,7 +24,8 @@ from lmdrepair.detect.mapval import choose_threshold
 card, metrics = Path(sys.argv[1]).with_suffix(".json"), json.loads(Path(sys.argv[2]).read_text())
 meta = json.loads(card.read_text())
 meta["conf"] = choose_threshold(metrics["threshold_sweep"], min_recall=0.97)
-meta["conf_chosen_on"] = "80 validation maps, seeds 200000-200079, 3 px/mm: best F1 with recall >= 0.97"
+meta["conf_chosen_on"] = ("80 validation maps, seeds 200000-200079, 3 px/mm: best F1 among thresholds with "
+                         "recall >= 0.97, or within 0.5 points of the best recall when none reaches it")
 card.write_text(json.dumps(meta, indent=1) + "\n")
 print("operating threshold", meta["conf"])
 PY

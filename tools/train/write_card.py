@@ -53,10 +53,16 @@ def wear_section() -> str:
     if not wmeta_path.is_file():
         return "## 2. Wear segmenter for stitched maps — not shipped yet\n"
     wmeta = json.loads(wmeta_path.read_text())
-    wrun = json.loads((T / "runs/wear/lmdrepair_run.json").read_text())
-    wrows = list(csv.DictReader((T / "runs/wear/results.csv").open()))
-    wtimes = [float(r["time"]) for r in wrows]
-    whours = (sum(a for a, b in zip(wtimes, wtimes[1:]) if b < a) + wtimes[-1]) / 3600
+    def run_of(name):
+        rec = json.loads((T / f"runs/{name}/lmdrepair_run.json").read_text())
+        rows_ = list(csv.DictReader((T / f"runs/{name}/results.csv").open()))
+        times_ = [float(r["time"]) for r in rows_]
+        hours_ = (sum(a for a, b in zip(times_, times_[1:]) if b < a) + times_[-1]) / 3600
+        last_ = rows_[-1]
+        return rec, rows_, hours_, 100 * float(last_["metrics/mAP50(B)"])
+
+    wrun, wrows, whours, w_map = run_of("wear")
+    w2run, w2rows, w2hours, w2_map = run_of("wear2")
     evals = {k: json.loads((T / f"eval/{k}/metrics.json").read_text())
              for k in ("wear-val", "wear-test-maps", "wear-test-maps-608") if (T / f"eval/{k}/metrics.json").is_file()}
     wbench = [json.loads(l) for l in (T / "eval/bench-wear.jsonl").read_text().splitlines() if l.strip()] \
@@ -86,7 +92,8 @@ def wear_section() -> str:
 | operating point (`wear.json`) | maps resampled to **{wmeta['px_per_mm']} px/mm**, {wmeta['tile']}-px tiles with {wmeta['overlap']}-px overlap, merged across tiles and across the 0°/360° seam; score threshold **{wmeta['conf']}** ({wmeta.get('conf_chosen_on', '')}) |
 | data | `lmdrepair sim map-set --count 420 --seed 100000 --px-per-mm 3.0`: 420 random parts (radius 20–80 mm, length 60–220 mm, 1–4 non-overlapping defects of random kind, size, depth and profile), each rendered with its own texture, defect look, light direction, gain and noise, grey or colour; a pit band's label is the convex hull of its pits |
 | tiles | `lmdrepair detect dataset <maps> --tile 256 --overlap 64 --empty-fraction 0.2 --split 0.92,0.08,0`: train {wrun['split']['counts']['train']}, val {wrun['split']['counts']['val']} tiles, split by map |
-| training | {len(wrows)} epochs in {whours:.1f} h on the 2-core VM (imgsz 256, batch 16, {', '.join(f'{k}={v}' for k, v in extra.items())}), shipped `best.pt` |
+| training, round 1 | from scratch: {len(wrows)} epochs in {whours:.2f} h on the 2-core VM (imgsz 256, batch 16, {', '.join(f'{k}={v}' for k, v in extra.items())}); tile val mAP@0.5 {w_map:.1f} % |
+| training, round 2 (shipped) | fine-tune of round 1's `best.pt` on 720 maps (round 1's + 300 new, seeds 110000–110299; {w2run['split']['counts']['train']} train / {w2run['split']['counts']['val']} val tiles), AdamW lr0 0.0005, no warm-up: {len(w2rows)} epochs in {w2hours:.2f} h; tile val mAP@0.5 {w2_map:.1f} %; shipped `best.pt` |
 | ONNX export check | {len(wmeta['export_check']['images'])} val tiles: max box difference {wmeta['export_check']['max_box_px']:.4f} px, max score difference {wmeta['export_check']['max_score']:.5f}, unmatched {wmeta['export_check']['unmatched']} → {'passed' if wmeta['export_check']['passed'] else 'FAILED'} |
 
 ### Metrics on whole maps (`lmdrepair detect val <map set> --model wear`, ONNX, no torch)
@@ -113,7 +120,8 @@ Reproduce: `lmdrepair sim map-set -o maps --count 150 --seed 300000 && lmdrepair
 lmdrepair sim map-set -o /work/lmdrepair-train/data/wear-maps --count 420 --seed 100000 --px-per-mm 3.0
 lmdrepair detect dataset /work/lmdrepair-train/data/wear-maps -o /work/lmdrepair-train/data/wear-seg \\
     --split 0.92,0.08,0 --seed 0 --tile 256 --overlap 64 --empty-fraction 0.2
-tools/train/train_wear.sh            # yolo11n-seg, imgsz 256, --set time=1.35 flipud=0.5 close_mosaic=4; --resume continues
+tools/train/train_wear.sh            # round 1: yolo11n-seg from its YAML, imgsz 256, --set time=1.35 flipud=0.5 close_mosaic=4
+tools/train/train_wear2.sh           # round 2: fine-tune on 720 maps (data commands in the script's header)
 tools/train/ship_wear.sh             # export + check, threshold on validation maps, test reference, fresh-map evaluations, bench
 ```
 """
@@ -186,13 +194,14 @@ the tests and both evaluations; `write_card.py` regenerates this page.
 |---|---:|---:|---:|
 {bench_rows}
 
-Floor ≤ 2 s (thesis: 1.265 s on an RTX 3090, whole map letterboxed to 640 px). At the native pixel scale
-(224-px tiles, 56-px overlap: 434 tiles, 21.8 Mpx of network input for the 12.1-Mpx map) the network alone
-measured 0.34–0.44 s per input megapixel while the cores were shared with training; with the cores free the
-native scale took 2.07 s, just over the floor; half scale (448-px tiles → 224, 105 tiles) is about 4× cheaper. Which scale fits a map
-depends on its mm/px versus NEU-DET's; `predict --tile` sets it (`--tile 0`: whole map letterboxed, as the thesis).
-A static INT8 (QDQ) quantization measured 1.65× faster per pixel on this CPU (AVX512-VNNI) but is not shipped
-(its accuracy has not been evaluated).
+Floor ≤ 2 s (thesis: 1.265 s on an RTX 3090, whole map letterboxed to 640 px). The network is ≈ 92 % of the
+time and its cost is linear in input pixels (measured 4.2 ms per 224² tile whether batched as 32 × 224², 8 × 448²
+or 4 × 640²), so the tile count is what matters: the card's 32-px overlap (351 tiles at native scale) replaced a
+quarter-tile 56-px overlap (434 tiles, 2.07 s). Overlap only needs to hold the small defects that would
+otherwise be cut; larger ones are merged across seams. Half scale (448-px tiles → 224) is about 4× cheaper. Which
+scale fits a map depends on its mm/px versus NEU-DET's; `predict --tile` sets it (`--tile 0`: whole map
+letterboxed, as the thesis). A static INT8 (QDQ) quantization measured 1.65× faster per pixel on this CPU
+(AVX512-VNNI) but is not shipped (its accuracy has not been evaluated).
 
 {wear_section()}
 """

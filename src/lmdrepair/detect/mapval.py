@@ -59,11 +59,11 @@ def interpolated_ap(recall: np.ndarray, precision: np.ndarray) -> float:
     return float(np.mean(best))
 
 
-def choose_threshold(sweep: list[dict], min_recall: float = 0.97) -> float:
-    """The threshold of best F1 among those with recall ≥ ``min_recall`` (else best recall, then fewest FPs)."""
-    ok = [r for r in sweep if r["recall"] >= min_recall]
-    if not ok:
-        return max(sweep, key=lambda r: (r["recall"], r["conf"]))["conf"]
+def choose_threshold(sweep: list[dict], min_recall: float = 0.97, slack: float = 0.005) -> float:
+    """The threshold of best F1 among those with recall ≥ ``min_recall``; when no threshold
+    reaches it, among those within ``slack`` of the best recall of the sweep."""
+    bar = min(min_recall, max(r["recall"] for r in sweep) - slack)
+    ok = [r for r in sweep if r["recall"] >= bar - 1e-12]
     return max(ok, key=lambda r: (r["f1"], r["conf"]))["conf"]
 
 
@@ -106,7 +106,11 @@ def load_map_truth(image: Path, masks_dir: Path, truth_dir: Path) -> MapTruth:
             t = json.loads(tpath.read_text())
             ppm = float(t["px_per_mm"])
             full_turn = abs(float(t["width_px"]) - 2 * math.pi * float(t["radius_mm"]) * ppm) <= 1.0
-            by_id = {int(d["id"]) + 1: d["kind"] for d in t.get("defects", [])}
+            kind_of = {int(d["id"]): d["kind"] for d in t.get("defects", [])}
+            # instance id -> defect index (a pit band may give several instances); else id = index + 1
+            inst = {int(k): int(v) for k, v in t.get("instances", {}).items()}
+            by_id = {k: kind_of.get(v, "damage") for k, v in inst.items()} if inst else \
+                {i + 1: kind for i, kind in kind_of.items()}
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
             raise InputError(f"{tpath}: garbled map truth (needs px_per_mm, radius_mm, width_px)") from None
         kinds = [by_id.get(int(i), "damage") for i in ids]

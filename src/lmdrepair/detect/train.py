@@ -190,8 +190,10 @@ def train(
     else:
         if not data.is_file():
             raise InputError(f"{data}: no data.yaml (make one with `lmdrepair detect dataset`)")
-        if model.endswith(".pt"):
-            raise ParameterError(f"--model {model}: give a model YAML (e.g. yolo11n.yaml); .pt names download weights")
+        if model.endswith(".pt") and not Path(model).is_file():
+            # a bare name such as yolo11n.pt would make ultralytics download weights
+            raise ParameterError(f"--model {model}: give a model YAML (e.g. yolo11n.yaml) or an existing .pt "
+                                 "of ours to fine-tune; .pt names download weights")
         if run.exists() and any(run.iterdir()):
             raise ParameterError(f"{run}: run folder exists; use --resume or another --name")
         args = dict(

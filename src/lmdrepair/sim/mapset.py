@@ -1,16 +1,17 @@
 """Seeded sets of random damaged parts and their unwrapped surface maps (training and test data).
 
 :func:`random_part` draws a part (radius, length) with one to four defects of
-random kind, size, depth and profile that do not overlap; :func:`map_labels`
+random kind, size, depth and profile that do not overlap; :func:`map_instances`
 turns a :class:`~lmdrepair.sim.surface_map.SurfaceMap` into one instance-id
-image (a pit band is one instance: the convex hull of its pits, the region a
-repair has to cover); :func:`write_map_set` writes the mask layout read by
+image (a pit band is one instance: the convex hull of its pits, the region its repair
+scan has to cover); :func:`write_map_set` writes the mask layout read by
 ``lmdrepair detect dataset`` and ``lmdrepair detect val``::
 
     images/<stem>.png        unwrapped map (grey or RGB)
     masks/<stem>.png         uint16 instance ids (0 = sound surface)
     masks/<stem>.json        {"<id>": "damage"}
-    truth/<stem>.json        part config, map geometry, render settings, per-defect boxes/polygons
+    truth/<stem>.json        part config, map geometry, render settings, per-defect boxes/polygons,
+                             instances: {instance id: defect index}
 
 Each map's seam (column 0) sits in the largest angular gap between the
 defects, as SPEC section 2 fixes for unwrapping, so no partial-circumference
@@ -126,20 +127,55 @@ def seam_theta_deg(part: Workpiece) -> float:
     return float(math.degrees(best_mid) % 360.0)
 
 
-def map_labels(m: SurfaceMap) -> np.ndarray:
-    """Instance-id image (H, W) uint16 of a surface map: defect i → i + 1; a pit band → its pits' convex hull."""
+def map_instances(m: SurfaceMap, link_mm: float | None = None) -> tuple[np.ndarray, list[int]]:
+    """Instance-id image (H, W) uint16 of a surface map and, per instance id ``k``, its defect index
+    ``defect_of[k - 1]``.
+
+    Every defect is one instance; a pit band's region is the convex hull of its pits (the
+    area its repair scan covers). With ``link_mm``, a band is split into groups of pits less
+    than ``link_mm`` apart (edge to edge), one instance each. Columns wrap round the turn,
+    so a region across the seam stays one (its hull is taken on the map rolled to put the
+    seam outside it). The shipped ``wear`` model and its test sets use one region per band:
+    a fine-tune on 5-mm groups reached only 46 % recall on their isolated single pits.
+    """
     labels = np.zeros(m.image.shape[:2], np.uint16)
+    defect_of: list[int] = []
+    H, W = labels.shape
+    if link_mm is not None:
+        if not link_mm > 0:
+            raise ParameterError(f"link_mm must be > 0, got {link_mm}")
+        r = max(1, int(round(0.5 * link_mm * m.px_per_mm)))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     for i, (mk, kind) in enumerate(zip(m.masks, m.kinds)):
         if not mk.any():
             continue
-        if kind == "pits":
-            pts = np.column_stack(np.nonzero(mk)[::-1]).astype(np.int32)
-            hull = cv2.convexHull(pts)
-            mk = np.zeros(mk.shape, np.uint8)
-            cv2.fillPoly(mk, [hull], 1)
-            mk = mk.astype(bool)
-        labels[mk & (labels == 0)] = i + 1
-    return labels
+        if kind != "pits":
+            defect_of.append(i)
+            labels[mk & (labels == 0)] = len(defect_of)
+            continue
+        # link on a map padded with wrapped columns so pits either side of the seam join
+        if link_mm is None:
+            n, comp = 2, mk.astype(np.int32)
+        else:
+            pad = min(W, 2 * r + 1)
+            ext = np.concatenate([mk[:, -pad:], mk, mk[:, :pad]], axis=1).astype(np.uint8)
+            n, comp = cv2.connectedComponents(cv2.dilate(ext, kernel), connectivity=8)
+            comp = comp[:, pad:pad + W]
+        for c in range(1, n):
+            pits = mk & (comp == c)
+            if not pits.any():
+                continue
+            rows, cols = np.nonzero(pits)
+            # roll so the region does not straddle column 0, hull, roll back
+            free = np.nonzero(~pits.any(axis=0))[0]
+            shift = 0 if free.size == 0 or not (pits[:, 0].any() and pits[:, -1].any()) else W - 1 - int(free[-1])
+            pts = np.column_stack([(cols + shift) % W, rows]).astype(np.int32)
+            region = np.zeros((H, W), np.uint8)
+            cv2.fillPoly(region, [cv2.convexHull(pts)], 1)
+            region = np.roll(region, -shift, axis=1).astype(bool)
+            defect_of.append(i)
+            labels[region & (labels == 0)] = len(defect_of)
+    return labels, defect_of
 
 
 def render_random_map(seed: int, px_per_mm: float = 3.0, rgb: bool | None = None) -> tuple[PartConfig, SurfaceMap]:
@@ -172,7 +208,7 @@ def write_map_set(out: str | Path, count: int, seed: int = 0, px_per_mm: float =
         for k in range(count):
             s = seed + k
             cfg, m = render_random_map(s, px_per_mm)
-            labels = map_labels(m)
+            labels, defect_of = map_instances(m)
             stem = f"map_{s:06d}"
             img = m.image[:, :, ::-1] if m.image.ndim == 3 else m.image
             cv2.imwrite(str(stage / "images" / f"{stem}.png"), img)
@@ -181,6 +217,7 @@ def write_map_set(out: str | Path, count: int, seed: int = 0, px_per_mm: float =
             (stage / "masks" / f"{stem}.json").write_text(json.dumps({str(i): CLASS_NAME for i in ids}))
             ann = m.annotations()
             ann["part"] = cfg.model_dump(mode="json")
+            ann["instances"] = {str(j + 1): d for j, d in enumerate(defect_of) if j + 1 in ids}
             (stage / "truth" / f"{stem}.json").write_text(json.dumps(ann, indent=1))
             n_inst += len(ids)
             for kd in m.kinds:
