@@ -197,7 +197,8 @@ def predict_tiled(
 
     Tiles as :func:`tile_detections`; detections found by several tiles are merged (:func:`merge_tiles`).
     """
-    return tile_detections(det, img, tile, overlap, conf, iou).merged(conf, merge_iou, max_det)
+    # tiles report down to the hysteresis floor so that merging can use the weaker pieces
+    return tile_detections(det, img, tile, overlap, conf * MEMBER_RATIO, iou).merged(conf, merge_iou, max_det)
 
 
 def _drop_wrapped_duplicates(d: Detections, width: int, pad: int) -> Detections:
@@ -275,5 +276,5 @@ def predict_map(
     map width (it wraps) — a band round the whole turn gets ``x1 = 0, x2 = width``.
     """
     conf = det.conf if conf is None else float(conf)
-    raw = map_tile_detections(det, img, px_per_mm, conf=conf, iou=iou, full_turn=full_turn)
+    raw = map_tile_detections(det, img, px_per_mm, conf=conf * MEMBER_RATIO, iou=iou, full_turn=full_turn)
     return raw.merged(conf, merge_iou, max_det)
