@@ -99,8 +99,8 @@ def wear_section() -> str:
 ### Metrics on whole maps (`lmdrepair detect val <map set> --model wear`, ONNX, no torch)
 
 Each map is run whole, the way `localize` runs it; a true defect counts as found when one predicted box
-overlaps its box with IoU ≥ 0.5 (one-to-one); recall per kind at the operating threshold; mask IoU of the
-found instances (predicted polygon against the true mask).
+overlaps its box with IoU ≥ 0.5 (matched one-to-one by score for P, R and AP; the recall per kind counts
+any such box); mask IoU of the found instances (predicted polygon against the true mask).
 
 {chr(10).join(rows)}
 

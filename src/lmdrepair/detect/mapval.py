@@ -117,21 +117,21 @@ def load_map_truth(image: Path, masks_dir: Path, truth_dir: Path) -> MapTruth:
     return MapTruth(image, ids, np.asarray(boxes, np.float64).reshape(-1, 4), kinds, labels, ppm, full_turn)
 
 
-def _mask_ious(truth: MapTruth, d: Detections, conf: float) -> list[float]:
-    """For each true instance found at IoU ≥ 0.5 above ``conf``: IoU of the predicted polygon with its mask."""
+def _mask_ious(truth: MapTruth, d: Detections) -> list[float]:
+    """For each true instance found at box IoU ≥ 0.5 by ``d`` (already thresholded): IoU of the
+    predicted polygon with its mask."""
     import cv2
 
-    keep = np.nonzero(d.scores >= conf)[0]
-    if not len(keep) or not len(truth.ids) or not d.polygons:
+    if not len(d) or not len(truth.ids) or not d.polygons:
         return []
     H, W = truth.labels.shape
-    iou = box_iou(truth.boxes, d.boxes[keep])
+    iou = box_iou(truth.boxes, d.boxes)
     out = []
     for g in range(len(truth.ids)):
         j = int(np.argmax(iou[g]))
         if iou[g, j] < 0.5:
             continue
-        poly = d.polygons[keep[j]]
+        poly = d.polygons[j]
         if len(poly) < 3:
             continue
         pred = np.zeros((H, W + W), np.uint8)  # room for a polygon that wraps past the seam
@@ -194,7 +194,7 @@ def validate_maps(
         for kind, h in zip(truth.kinds, hit):
             n, f = kinds_found.get(kind, (0, 0))
             kinds_found[kind] = (n + 1, f + int(h))
-        mask_ious += _mask_ious(truth, d, conf)
+        mask_ious += _mask_ious(truth, d)
         if out is not None and k < annotate:
             vis = img.copy()
             for b in truth.boxes.astype(int):

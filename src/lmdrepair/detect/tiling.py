@@ -16,7 +16,7 @@ piece reaches the threshold.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -166,12 +166,8 @@ def tile_detections(
     to the card's overlap for that tile, else a quarter tile. An image no larger than one
     tile is run as a single letterboxed tile.
     """
-    card_tile = int(getattr(det, "tile", None) or det.imgsz)
-    tile = int(tile or card_tile)
-    if overlap is None:
-        overlap = getattr(det, "overlap", None) if tile == card_tile else None
-        overlap = tile // 4 if overlap is None else overlap
-    overlap = int(overlap)
+    tile = int(tile or det.tile)
+    overlap = int((det.overlap if tile == det.tile else tile // 4) if overlap is None else overlap)
     if tile < 16 or not 0 <= overlap < tile:
         raise ParameterError(f"--tile {tile} / --overlap {overlap}: need tile >= 16 and 0 <= overlap < tile")
     H, W = img.shape[:2]
@@ -257,8 +253,7 @@ def map_tile_detections(
     if pad:
         work = np.concatenate([work, work[:, :pad]], axis=1)
     raw = tile_detections(det, work, det.tile, det.overlap, conf, iou)
-    raw.width, raw.pad, raw.scale_xy = w_work, pad, (w_work / W, work.shape[0] / H)
-    return raw
+    return replace(raw, width=w_work, pad=pad, scale_xy=(w_work / W, work.shape[0] / H))
 
 
 def predict_map(
