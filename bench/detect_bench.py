@@ -15,7 +15,10 @@ predict` does after reading the file. Floor (issue 4): ≤ 2 s.
 ``--tile`` is in map pixels; each tile is letterboxed to the model size (224 for neu-det),
 so ``--tile 224`` runs at the native pixel scale the model was trained at and ``--tile 448``
 at half scale (4× fewer network pixels). Default: both. One JSON line per setting, with the
-median and all timings, and the load average (the 2 cores are shared).
+median and all timings, the CPU seconds of each run (process time: unlike wall time it barely
+moves when another job shares the cores) and the load average before the first run. Quote the
+wall-time median only from a run whose ``idle`` is true (load average below half the cores), as
+the README and docs/models.md do.
 """
 
 from __future__ import annotations
@@ -48,6 +51,23 @@ def synthetic_map(h: int = 2362, w: int = 5120, seed: int = 0) -> np.ndarray:
     return np.repeat(g[..., None], 3, axis=2)
 
 
+def timed(fn, repeat: int) -> tuple[list[float], list[float], object]:
+    """Wall and CPU (process) seconds of ``repeat`` calls of ``fn``; its last result."""
+    wall, cpu, out = [], [], None
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu, out
+
+
+def load_fields(load0: tuple[float, float, float]) -> dict:
+    n = os.cpu_count() or 1
+    return {"loadavg_before": [round(v, 2) for v in load0], "loadavg_after": [round(v, 2) for v in os.getloadavg()],
+            "cpu_count": n, "idle": bool(load0[0] < 0.5 * n)}
+
+
 def wear_bench(repeat: int, threads: int, model: str) -> None:
     from lmdrepair.detect import registry
     from lmdrepair.detect.tiling import predict_map, tile_grid
@@ -62,12 +82,9 @@ def wear_bench(repeat: int, threads: int, model: str) -> None:
     det = registry.load(model, threads=threads)
     img = np.repeat(m.image[..., None], 3, axis=2)
     predict_map(det, img[:600, :600], ppm)  # warm-up
-    times, n = [], 0
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        d = predict_map(det, img, ppm, full_turn=True)
-        times.append(time.perf_counter() - t0)
-        n = len(d)
+    load0 = os.getloadavg()
+    times, cpu, d = timed(lambda: predict_map(det, img, ppm, full_turn=True), repeat)
+    n = len(d)
     s = det.px_per_mm / ppm if det.px_per_mm else 1.0
     h, w = int(round(img.shape[0] * s)), int(round(img.shape[1] * s))
     print(json.dumps({
@@ -75,7 +92,7 @@ def wear_bench(repeat: int, threads: int, model: str) -> None:
         "map_px": [int(img.shape[1]), int(img.shape[0])], "map_px_per_mm": ppm, "model_px_per_mm": det.px_per_mm,
         "tiles": int(len(tile_grid(h, w + min(det.tile, w), det.tile, det.overlap))), "detections": n,
         "median_s": round(statistics.median(times), 3), "times_s": [round(t, 3) for t in times], "floor_s": 2.0,
-        "render_s": round(render_s, 2), "loadavg": [round(v, 2) for v in os.getloadavg()], "cpu_count": os.cpu_count(),
+        "cpu_s": [round(t, 3) for t in cpu], "render_s": round(render_s, 2), **load_fields(load0),
     }), flush=True)
 
 
@@ -84,7 +101,8 @@ def main() -> None:
     ap.add_argument("--model", default="neu-det")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--tile", type=int, nargs="*", default=None, help="tile sizes, map px (default: imgsz, 2*imgsz)")
+    ap.add_argument("--tile", type=int, nargs="*", default=None,
+                    help="tile sizes, map px (default: the card's tile, imgsz and 2*imgsz)")
     ap.add_argument("--overlap", type=int, default=None)
     ap.add_argument("--conf", type=float, default=0.25)
     ap.add_argument("--wear", action="store_true", help="time the localize path of the wear model instead")
@@ -98,21 +116,20 @@ def main() -> None:
 
     det = registry.load(a.model, threads=a.threads)
     img = synthetic_map()
-    for tile in a.tile or [det.imgsz, 2 * det.imgsz]:
-        overlap = (det.overlap if tile == det.tile else tile // 4) if a.overlap is None else a.overlap
+    for tile in a.tile or list(dict.fromkeys([det.tile, det.imgsz, 2 * det.imgsz])):
+        overlap = (det.overlap if tile == det.tile else 32 if tile == det.imgsz else tile // 4) \
+            if a.overlap is None else a.overlap
         predict_tiled(det, img[:600, :600], tile, overlap, a.conf)  # warm-up
-        times, n = [], 0
-        for _ in range(a.repeat):
-            t0 = time.perf_counter()
-            d = predict_tiled(det, img, tile, overlap, a.conf)
-            times.append(time.perf_counter() - t0)
-            n = len(d)
+        load0 = os.getloadavg()
+        times, cpu, d = timed(lambda: predict_tiled(det, img, tile, overlap, a.conf), a.repeat)
+        n = len(d)
+        size = det.tile_imgsz if tile == det.tile else det.imgsz
         print(json.dumps({
             "bench": "detect_map_2362x5120", "model": str(det.path), "threads": a.threads, "tile": tile,
-            "scale": round(det.imgsz / tile, 3), "overlap": overlap,
+            "network_input": size, "scale": round(size / tile, 3), "overlap": overlap,
             "tiles": int(len(tile_grid(*img.shape[:2], tile, overlap))), "detections": n,
             "median_s": round(statistics.median(times), 3), "times_s": [round(t, 3) for t in times],
-            "floor_s": 2.0, "loadavg": [round(v, 2) for v in os.getloadavg()], "cpu_count": os.cpu_count(),
+            "cpu_s": [round(t, 3) for t in cpu], "floor_s": 2.0, **load_fields(load0),
         }), flush=True)
 
 

@@ -36,11 +36,13 @@ class BlobDetector:
     # operating point, as a shipped model card gives it (see OnnxDetector)
     px_per_mm = None
     tile = 64
+    tile_imgsz = 64
     overlap = 16
     conf = 0.25
+    iou = 0.7
     path = "blob-detector"
 
-    def predict_batch(self, imgs, conf=0.25, iou=0.7, max_det=300):
+    def predict_batch(self, imgs, conf=0.25, iou=0.7, max_det=300, size=None):
         import cv2
 
         out = []

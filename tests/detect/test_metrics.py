@@ -78,3 +78,28 @@ def test_validate_on_voc_folder_writes_reports(tmp_path):
     assert "| **all** | 2 | 3 |" in (out / "per_class.md").read_text()
     for png in ("confusion_matrix.png", "pr_curve.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_per_class_operating_thresholds():
+    from lmdrepair.detect.metrics import ImageResult, evaluate
+
+    gt = np.array([[0, 0, 10, 10], [20, 20, 30, 30.0]])
+    r = ImageResult(gt, np.array([0, 1]), gt.copy(), np.array([0.3, 0.6]), np.array([0, 1]))
+    one = evaluate([r], ["a", "b"], conf=0.5)
+    assert one["per_class"]["a"]["recall"] == 0.0 and one["per_class"]["b"]["recall"] == 1.0
+    per = evaluate([r], ["a", "b"], conf=[0.2, 0.7])
+    assert per["per_class"]["a"]["recall"] == 1.0 and per["per_class"]["b"]["recall"] == 0.0
+    assert per["conf"] == {"a": 0.2, "b": 0.7} and per["map50"] == one["map50"]  # APs use every score
+    assert np.asarray(per["confusion_matrix"])[0, 0] == 1 and np.asarray(per["confusion_matrix"])[1, 1] == 0
+
+
+def test_best_f1_threshold_by_hand():
+    from lmdrepair.detect.metrics import best_f1_threshold
+
+    # scores 0.9 tp, 0.8 fp, 0.7 tp, 0.2 fp; 3 truths: F1 at 0.9 = 2/4, at 0.7 = 4/6, at 0.2 = 4/7
+    thr, f1 = best_f1_threshold(np.array([1, 0, 1, 0], bool), np.array([0.9, 0.8, 0.7, 0.2]), 3)
+    assert thr == 0.7 and f1 == pytest.approx(4 / 6)
+    # equal scores go together: keeping 0.5 keeps both
+    thr, f1 = best_f1_threshold(np.array([1, 0], bool), np.array([0.5, 0.5]), 1)
+    assert thr == 0.5 and f1 == pytest.approx(2 / 3)
+    assert np.isnan(best_f1_threshold(np.zeros(0, bool), np.zeros(0), 2)[0])

@@ -61,3 +61,68 @@ def test_tiled_predict_with_onnx_runs_on_big_image(data_dir):
     d = predict_tiled(det, img, conf=0.01)
     assert d.boxes.shape[1] == 4 and np.all(d.boxes[:, 2] <= 320) and np.all(d.boxes[:, 3] <= 192)
     assert np.all(np.diff(d.scores) <= 0)
+
+
+def _copy_with_card(data_dir, tmp_path, card):
+    onnx = tmp_path / "m.onnx"
+    onnx.write_bytes((data_dir / "tiny_det.onnx").read_bytes())
+    base = OnnxDetector(data_dir / "tiny_det.onnx", threads=1)
+    (tmp_path / "m.json").write_text(json.dumps({"names": base.names, "imgsz": base.imgsz, **card}))
+    return onnx, base
+
+
+def test_card_operating_point_iou_and_class_conf(data_dir, tmp_path):
+    onnx, base = _copy_with_card(data_dir, tmp_path, {})
+    assert OnnxDetector(onnx, threads=1).iou == 0.7 and OnnxDetector(onnx, threads=1).operating_conf == 0.25
+    thr = {n: 0.05 + 0.1 * i for i, n in enumerate(base.names)}
+    onnx, _ = _copy_with_card(data_dir, tmp_path, {"iou": 0.5, "conf": 0.3, "class_conf": thr})
+    det = OnnxDetector(onnx, threads=1)
+    assert det.iou == 0.5
+    np.testing.assert_allclose(det.operating_conf, [thr[n] for n in base.names])
+
+
+@pytest.mark.parametrize("bad", [{"x": 0.2}, "0.3", None])
+def test_card_class_conf_must_name_every_class(data_dir, tmp_path, bad):
+    from lmdrepair.errors import InputError
+
+    _, base = _copy_with_card(data_dir, tmp_path, {})
+    card = {n: 0.2 for n in base.names}
+    if bad is None:
+        card[base.names[0]] = 1.5  # out of range
+    else:
+        card = bad if isinstance(bad, str) else {**card, **bad}
+    onnx, _ = _copy_with_card(data_dir, tmp_path, {"class_conf": card})
+    with pytest.raises(InputError, match="class_conf"):
+        OnnxDetector(onnx, threads=1)
+
+
+def test_predict_file_applies_per_class_thresholds(data_dir, tmp_path):
+    from lmdrepair.detect.val import predict_file
+
+    det = OnnxDetector(data_dir / "tiny_det.onnx", threads=1)
+    img = data_dir / "sample.png"
+    all_ = predict_file(det, img, tmp_path / "a.json", conf=0.01, tile=0, png=False)["detections"]
+    assert len({d["class_id"] for d in all_}) >= 2
+    keep = all_[0]["class_id"]  # raise every other class's threshold above any score
+    thr = [0.01 if c == keep else 1.0 for c in range(det.nc)]
+    some = predict_file(det, img, tmp_path / "b.json", conf=thr, tile=0, png=False)
+    assert some["detections"] and all(d["class_id"] == keep for d in some["detections"])
+    assert len(some["detections"]) == sum(d["class_id"] == keep for d in all_)
+    assert some["conf"][det.names[keep]] == 0.01
+
+
+def test_card_tile_runs_at_its_own_input_size(data_dir, tmp_path):
+    """A card tile of 128 px with tile_imgsz 128 runs the network at 128 px (native scale), not imgsz."""
+    from lmdrepair.detect.tiling import tile_detections
+
+    onnx, base = _copy_with_card(data_dir, tmp_path, {"tile": 128, "overlap": 32, "tile_imgsz": 128})
+    det = OnnxDetector(onnx, threads=1)
+    assert det.tile_imgsz == 128 and base.imgsz != 128
+    img = np.tile(read_image(data_dir / "sample.png"), (2, 2, 1))[:128, :128]
+    got = tile_detections(det, img, conf=0.01).dets
+    want = det.predict_batch([img], conf=0.01, size=128)[0]
+    other = det.predict_batch([img], conf=0.01)[0]  # letterboxed to imgsz instead
+    np.testing.assert_allclose(got.boxes, want.boxes)
+    assert len(other) != len(want) or not np.allclose(other.boxes, want.boxes)
+    with pytest.raises(Exception, match="multiple of 32"):
+        det.predict_batch([img], size=100)

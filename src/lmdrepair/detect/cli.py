@@ -89,7 +89,7 @@ def val(
     split: str = typer.Option("test", help="Split of a data.yaml."),
     conf: Optional[float] = typer.Option(None, help="Operating score threshold (precision, recall, confusion "
                                          "matrix); default: the model's card, else 0.25."),
-    iou: float = typer.Option(0.7, help="NMS IoU."),
+    iou: Optional[float] = typer.Option(None, help="NMS IoU (default: the model card's, else 0.7)."),
     px_per_mm: Optional[float] = typer.Option(None, help="Surface maps without truth JSON: their scale, px/mm."),
 ) -> None:
     """Evaluate an ONNX model (no torch): P, R, mAP@0.5, mAP@0.5:0.95, per-class AP, plots."""
@@ -113,7 +113,7 @@ def val(
         typer.echo(f"{m['images']} maps, {m['seconds_per_map']:.2f} s/map" + (f"; wrote {out}" if out else ""))
         return
     det = registry.load(model or "neu-det")
-    m = validate(det, data, out, split, det.conf if conf is None else conf, iou)
+    m = validate(det, data, out, split, det.operating_conf if conf is None else conf, det.iou if iou is None else iou)
     typer.echo(per_class_table(m))
     typer.echo(f"{m['images']} images, {m['seconds_per_image'] * 1000:.1f} ms/image" + (f"; wrote {out}" if out else ""))
 
@@ -151,8 +151,9 @@ def predict(
     out: Path = typer.Option(..., "--out", "-o", help="Output folder: <stem>.json and <stem>.png per image "
                              "(<stem>_<k>.* when two inputs share a stem); all written together or none."),
     model: str = typer.Option("neu-det", help="Shipped model name or .onnx path."),
-    conf: Optional[float] = typer.Option(None, help="Score threshold (default: the model card's, else 0.25)."),
-    iou: float = typer.Option(0.7, help="NMS IoU within a tile."),
+    conf: Optional[float] = typer.Option(None, help="Score threshold for every class (default: the model card's "
+                                         "per-class thresholds or its threshold, else 0.25)."),
+    iou: Optional[float] = typer.Option(None, help="NMS IoU within a tile (default: the model card's, else 0.7)."),
     tile: Optional[int] = typer.Option(None, min=0, help="Tile size px (default: the model card's tile, else its "
                                        "imgsz; 0 = whole image letterboxed)."),
     overlap: Optional[int] = typer.Option(None, min=0, help="Tile overlap px (default: the model card's, else "
@@ -187,8 +188,8 @@ def predict(
     lines = []
     with atomic_output_dir(out) as stage:
         for im, name in zip(images, names):
-            doc = predict_file(det, im, stage / f"{name}.json", det.conf if conf is None else conf, iou, tile,
-                               overlap, merge_iou, png)
+            doc = predict_file(det, im, stage / f"{name}.json", det.operating_conf if conf is None else conf,
+                               det.iou if iou is None else iou, tile, overlap, merge_iou, png)
             lines.append(f"{im}: {len(doc['detections'])} detections in {doc['seconds']:.2f} s -> "
                          f"{out / (name + '.json')}")
     for line in lines:

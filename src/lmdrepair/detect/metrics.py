@@ -88,11 +88,41 @@ def average_precision(tp: np.ndarray, scores: np.ndarray, n_gt: int) -> tuple[np
     return ap, recall[:, 0], precision[:, 0]
 
 
-def confusion_matrix(results: list[ImageResult], nc: int, conf: float, iou_thr: float = 0.45) -> np.ndarray:
-    """(nc + 1, nc + 1) int64 counts, rows predicted, columns true, index nc = background."""
+def best_f1_threshold(tp: np.ndarray, scores: np.ndarray, n_gt: int) -> tuple[float, float]:
+    """Score threshold of best F1 for one class and that F1: ``tp`` (n,) bool at IoU 0.5, ``scores`` (n,).
+
+    Candidates are the predictions' own scores (keep everything scoring at least the threshold);
+    ties in F1 go to the higher threshold. ``(nan, 0.0)`` with no predictions or no ground truth."""
+    if len(scores) == 0 or n_gt == 0:
+        return float("nan"), 0.0
+    order = np.argsort(-scores, kind="stable")
+    s, t = scores[order], tp[order].astype(float)
+    ctp = np.cumsum(t)
+    f1 = 2 * ctp / (np.arange(1, len(s) + 1) + n_gt)  # 2PR/(P+R) = 2TP/(predictions + truths)
+    last = np.r_[s[1:] != s[:-1], True]  # a threshold keeps all predictions of equal score
+    f1 = np.where(last, f1, -1.0)
+    k = int(np.argmax(f1))
+    return float(s[k]), float(f1[k])
+
+
+def class_thresholds(conf, nc: int) -> np.ndarray:
+    """``(nc,)`` score thresholds from one threshold or one per class (the model card's ``class_conf``)."""
+    c = np.asarray(conf, float)
+    if c.ndim == 0:
+        return np.full(nc, float(c))
+    if c.shape != (nc,):
+        raise ValueError(f"conf: {c.size} thresholds for {nc} classes")
+    return c
+
+
+def confusion_matrix(results: list[ImageResult], nc: int, conf, iou_thr: float = 0.45) -> np.ndarray:
+    """(nc + 1, nc + 1) int64 counts, rows predicted, columns true, index nc = background.
+
+    ``conf``: one score threshold, or one per predicted class."""
     cm = np.zeros((nc + 1, nc + 1), np.int64)
+    thr = class_thresholds(conf, nc)
     for r in results:
-        keep = r.scores >= conf
+        keep = r.scores >= thr[r.classes]
         pb, pc = r.boxes[keep], r.classes[keep]
         gc = r.gt_classes
         if len(pc) == 0:
@@ -116,14 +146,18 @@ def confusion_matrix(results: list[ImageResult], nc: int, conf: float, iou_thr: 
     return cm
 
 
-def evaluate(results: list[ImageResult], names: list[str], conf: float = 0.25) -> dict:
+def evaluate(results: list[ImageResult], names: list[str], conf=0.25) -> dict:
     """All metrics of a validation run; see the module docstring. JSON-ready dict, fractions in [0, 1].
+
+    ``conf``: the operating score threshold, one for all classes or a sequence of one per class
+    (precision, recall and the confusion matrix use it; the APs use every prediction).
 
     Keys: ``precision, recall, map50, map50_95, per_class`` (name → images, instances, precision,
     recall, ap50, ap50_95), ``confusion_matrix`` (list of lists), ``curves`` (name → recall, precision
     at IoU 0.5, for plotting; not meant for the JSON).
     """
     nc = len(names)
+    thr = class_thresholds(conf, nc)
     tps = [match_image(r) for r in results]
     per_class, curves = {}, {}
     ap50s, aps = [], []
@@ -141,11 +175,14 @@ def evaluate(results: list[ImageResult], names: list[str], conf: float = 0.25) -
         tp_c = np.concatenate(sel_tp) if sel_tp else np.zeros((0, len(IOU_THRESHOLDS)), bool)
         sc_c = np.concatenate(sel_sc) if sel_sc else np.zeros(0)
         ap, rec, prec = average_precision(tp_c, sc_c, n_gt)
-        op = sc_c >= conf
+        op = sc_c >= thr[c]
         tp_c_op = int(tp_c[op, 0].sum())
         fp_c_op = int(op.sum()) - tp_c_op
         tp_op, fp_op, n_gt_all = tp_op + tp_c_op, fp_op + fp_c_op, n_gt_all + n_gt
+        f1_conf, f1 = best_f1_threshold(tp_c[:, 0], sc_c, n_gt)
         per_class[names[c]] = {
+            "best_f1_conf": f1_conf,
+            "best_f1": f1,
             "images": int(n_img),
             "instances": int(n_gt),
             "precision": tp_c_op / max(tp_c_op + fp_c_op, 1) if op.any() else 0.0,
@@ -160,7 +197,7 @@ def evaluate(results: list[ImageResult], names: list[str], conf: float = 0.25) -
     return {
         "images": len(results),
         "instances": int(n_gt_all),
-        "conf": conf,
+        "conf": conf if np.ndim(conf) == 0 else {n: float(t) for n, t in zip(names, thr)},
         "precision": tp_op / max(tp_op + fp_op, 1),
         "recall": tp_op / max(n_gt_all, 1),
         "map50": float(np.mean(ap50s)) if ap50s else 0.0,

@@ -140,6 +140,8 @@ def mask_to_polygon(mask: np.ndarray) -> np.ndarray:
     return c.reshape(-1, 2).astype(np.float64)
 
 
+BATCH_PIXELS = 32 * 224 * 224  # network input pixels per onnxruntime call
+
 # ---------------------------------------------------------------- decoding
 
 
@@ -269,8 +271,36 @@ class OnnxDetector:
         # its tile and overlap (px) and the score threshold chosen on validation maps
         self.px_per_mm = float(meta["px_per_mm"]) if meta.get("px_per_mm") else None
         self.tile = int(meta.get("tile") or self.imgsz)
+        # network input of a card-size tile: a fully convolutional YOLO runs a 640-px tile at its own
+        # pixel scale as well as a 224-px one (measured on NEU-DET mosaics, docs/models.md), with
+        # fewer overlapping pixels and no large defect cut by a 224-px grid
+        self.tile_imgsz = int(meta.get("tile_imgsz") or self.imgsz)
         self.overlap = int(meta.get("overlap") if meta.get("overlap") is not None else self.tile // 4)
         self.conf = float(meta.get("conf", 0.25))
+        # NMS IoU of the operating point (NEU-DET: 0.5 measured better than ultralytics' 0.7) and
+        # optional per-class score thresholds chosen on validation data (card key ``class_conf``)
+        self.iou = float(meta.get("iou", 0.7))
+        self.class_conf = self._class_conf(meta.get("class_conf"))
+
+    def _class_conf(self, raw) -> np.ndarray | None:
+        if raw is None:
+            return None
+        bad = InputError(f"{self.path.with_suffix('.json')}: class_conf must map each of the classes "
+                         f"{', '.join(self.names)} to a score threshold in [0, 1]")
+        if not isinstance(raw, dict) or set(raw) != set(self.names):
+            raise bad
+        try:
+            thr = np.array([float(raw[n]) for n in self.names])
+        except (TypeError, ValueError):
+            raise bad from None
+        if not np.all((thr >= 0) & (thr <= 1)):
+            raise bad
+        return thr
+
+    @property
+    def operating_conf(self):
+        """The card's operating threshold: ``(nc,)`` per-class thresholds if the card has them, else ``conf``."""
+        return self.class_conf if self.class_conf is not None else self.conf
 
     def _metadata(self) -> dict:
         meta: dict = {}
@@ -294,14 +324,18 @@ class OnnxDetector:
 
     def run_blob(self, blob: np.ndarray) -> list[np.ndarray]:
         """Run the network on a (B, 3, S, S) float32 batch; returns the raw outputs."""
+        # batches of about 1.6 Mpx (32 tiles of 224²; 4 of 640²): memory stays flat whatever the tile
+        # size, and the cost per pixel is the same batched or not (measured, docs/models.md)
+        step = max(1, min(self.max_batch, BATCH_PIXELS // (blob.shape[2] * blob.shape[3])))
         outs = []
-        for i in range(0, len(blob), self.max_batch):
-            outs.append(self.session.run(None, {self.input_name: blob[i : i + self.max_batch]}))
+        for i in range(0, len(blob), step):
+            outs.append(self.session.run(None, {self.input_name: blob[i : i + step]}))
         return [np.concatenate([o[k] for o in outs]) for k in range(len(outs[0]))]
 
     def predict_batch(self, imgs: list[np.ndarray], conf: float = 0.25, iou: float = 0.7,
-                      max_det: int = 300, keep_masks: bool = False) -> list[Detections]:
-        """Detect in a list of (H, W, 3) uint8 BGR images of any size (each letterboxed to ``imgsz``).
+                      max_det: int = 300, keep_masks: bool = False, size: int | None = None) -> list[Detections]:
+        """Detect in a list of (H, W, 3) uint8 BGR images of any size (each letterboxed to ``size``,
+        default ``imgsz``; a multiple of 32).
 
         Segmenters give each detection the outer polygon of its mask's largest blob; with
         ``keep_masks`` the full (N, H, W) bool masks are kept in ``Detections.masks`` too.
@@ -310,7 +344,10 @@ class OnnxDetector:
             raise ParameterError(f"--conf {conf} / --iou {iou}: must lie in [0, 1]")
         if not imgs:
             return []
-        lb = [letterbox(im, self.imgsz) for im in imgs]
+        size = int(size or self.imgsz)
+        if size % 32 or size < 32:
+            raise ParameterError(f"network input {size} px: must be a positive multiple of 32")
+        lb = [letterbox(im, size) for im in imgs]
         outs = self.run_blob(to_blob([b[0] for b in lb]))
         result = []
         for i, (im, (_, gain, pad)) in enumerate(zip(imgs, lb)):
@@ -321,7 +358,7 @@ class OnnxDetector:
             polys: list[np.ndarray] = []
             masks = None
             if self.nm and len(outs) > 1:
-                masks = masks_from_protos(coeffs, outs[1][i], boxes, (self.imgsz, self.imgsz), gain, pad, (oh, ow))
+                masks = masks_from_protos(coeffs, outs[1][i], boxes, (size, size), gain, pad, (oh, ow))
                 polys = [mask_to_polygon(m) for m in masks]
             result.append(Detections(boxes, scores, cls, polys, masks if keep_masks else None))
         return result

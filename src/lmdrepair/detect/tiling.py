@@ -173,7 +173,9 @@ def tile_detections(
     H, W = img.shape[:2]
     windows = tile_grid(H, W, tile, overlap)
     crops = [img[y0:y1, x0:x1] for x0, y0, x1, y1 in windows]
-    per_tile = det.predict_batch(crops, conf, iou)
+    # the card's tile runs at the card's tile input (tile_imgsz); any other tile is letterboxed to imgsz
+    size = det.tile_imgsz if tile == det.tile else det.imgsz
+    per_tile = det.predict_batch(crops, conf, iou, size=size)
     boxes, scores, classes, polys, tile_of = [], [], [], [], []
     for k, (d, (x0, y0, _, _)) in enumerate(zip(per_tile, windows)):
         boxes.append(d.boxes + [x0, y0, x0, y0])

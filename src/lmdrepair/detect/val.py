@@ -20,7 +20,7 @@ import numpy as np
 
 from lmdrepair.detect.dataset import Annotation, list_images, load_voc_folder
 from lmdrepair.detect.imageio import read_image
-from lmdrepair.detect.metrics import ImageResult, evaluate
+from lmdrepair.detect.metrics import ImageResult, class_thresholds, evaluate
 from lmdrepair.detect.onnx import OnnxDetector
 from lmdrepair.errors import InputError, ParameterError
 from lmdrepair.io.atomic import atomic_output_dir, atomic_write_bytes, atomic_write_text
@@ -105,12 +105,12 @@ def load_ground_truth(src: str | Path, split: str = "test") -> tuple[list[Annota
 
 def validate(
     det: OnnxDetector, src: str | Path, out: str | Path | None = None, split: str = "test",
-    conf: float = 0.25, iou: float = 0.7, batch: int = 32,
+    conf=0.25, iou: float = 0.7, batch: int = 32,
 ) -> dict:
     """Run ``det`` on every image of a labelled folder; metrics (see :mod:`lmdrepair.detect.metrics`).
 
     Each image is letterboxed whole to the model size (no tiling). Predictions down to
-    score 0.001 enter the APs; ``conf`` is the operating threshold for precision, recall
+    score 0.001 enter the APs; ``conf`` (one, or one per class) is the operating threshold for precision, recall
     and the confusion matrix. With ``out``, writes ``metrics.json``, ``per_class.md``,
     ``confusion_matrix.png`` and ``pr_curve.png`` there (atomically).
     """
@@ -160,12 +160,13 @@ def per_class_table(m: dict) -> str:
 
 
 def predict_file(
-    det: OnnxDetector, image: str | Path, out: str | Path, conf: float = 0.25, iou: float = 0.7,
+    det: OnnxDetector, image: str | Path, out: str | Path, conf=0.25, iou: float = 0.7,
     tile: int | None = None, overlap: int | None = None, merge_iou: float = 0.5, png: bool = True,
 ) -> dict:
     """Tiled detection on one image file; writes ``<out>`` (JSON) and ``<out stem>.png`` (annotated).
 
-    ``tile=0`` letterboxes the whole image instead of tiling. Returns the JSON document:
+    ``tile=0`` letterboxes the whole image instead of tiling. ``conf``: one score threshold or one
+    per class (``det.operating_conf``). Returns the JSON document:
     ``{"image", "width", "height", "model", "classes", "tile", "overlap", "conf",
     "detections": [{"class", "class_id", "score", "box", "polygon"?}, ...]}`` (px).
     """
@@ -174,11 +175,13 @@ def predict_file(
 
     image, out = Path(image), Path(out)
     img = read_image(image)
+    thr = class_thresholds(conf, det.nc)  # one threshold, or the card's per-class ones
     t0 = time.perf_counter()
     if tile == 0:
-        dets = det.predict_image(img, conf, iou)
+        dets = det.predict_image(img, float(thr.min()), iou)
     else:
-        dets = predict_tiled(det, img, tile, overlap, conf, iou, merge_iou)
+        dets = predict_tiled(det, img, tile, overlap, float(thr.min()), iou, merge_iou)
+    dets = dets.take(np.nonzero(dets.scores >= thr[dets.classes])[0])
     dt = time.perf_counter() - t0
     t = int(tile if tile is not None else det.tile)
     if overlap is None:
@@ -186,7 +189,8 @@ def predict_file(
     doc = {
         "image": str(image), "width": int(img.shape[1]), "height": int(img.shape[0]), "model": str(det.path),
         "classes": det.names, "tile": t, "overlap": int(overlap) if t else 0,
-        "conf": conf, "detections": dets.to_json(det.names),
+        "conf": conf if np.ndim(conf) == 0 else dict(zip(det.names, thr.tolist())),
+        "detections": dets.to_json(det.names),
     }
     atomic_write_text(out, json.dumps(doc, indent=1) + "\n")
     if png:
