@@ -13,8 +13,11 @@ M=$REPO/src/lmdrepair/models/wear.onnx
 L=$REPO/.venv/bin/lmdrepair
 mkdir -p exports eval
 cp "$W" exports/wear-r3.pt
-venv/bin/lmdrepair detect export exports/wear-r3.pt --out "$M" --sample-dir data/wear-seg3/images/val \
+# exported beside the weights, then copied in (the export reads its own card back: it may not overwrite the shipped one)
+venv/bin/lmdrepair detect export exports/wear-r3.pt --out exports/wear-r3.onnx --sample-dir data/wear-seg3/images/val \
   --n-samples 32 --card px_per_mm=3.0 --card tile=256 --card overlap=64 --card conf=0.25
+cp exports/wear-r3.onnx "$M"
+cp exports/wear-r3.json "${M%.onnx}.json"
 for s in wear-val-maps wear-nuis-val/damaged wear-nuis-val/sound; do
   n=$(echo $s | tr / -); rm -rf eval/r3-$n
   $L detect val data/$s --model wear --out eval/r3-$n > eval/r3-$n.txt
