@@ -20,4 +20,4 @@ timeout 300 .venv/bin/python -m pytest tests/detect -q | tail -2
 .venv/bin/lmdrepair detect val "$TRAIN_DIR/data/neu-det-test-voc" --model neu-det --out "$TRAIN_DIR/eval/neu-det-test" | tee "$TRAIN_DIR/eval/neu-det-test.txt"
 .venv/bin/lmdrepair detect val "$TRAIN_DIR/data/neu-det/data.yaml" --split val --model neu-det --out "$TRAIN_DIR/eval/neu-det-val" | tee "$TRAIN_DIR/eval/neu-det-val.txt"
 .venv/bin/python bench/detect_bench.py --repeat 3 | tee "$TRAIN_DIR/eval/bench.jsonl"
-TRAIN_DIR=$TRAIN_DIR .venv/bin/python tools/train/write_card.py
+# (round 1 regenerated docs/models.md with write_card.py here; the card is now edited by hand from eval/)
