@@ -25,17 +25,17 @@ from pathlib import Path
 import numpy as np
 
 
-def letterbox(img: np.ndarray, size: int) -> np.ndarray:
-    """HxWx3 uint8 → 3xSxS float32 in [0, 1], resized to fit and padded with 114 (ultralytics' fill)."""
-    import cv2
+def calibration_batch(folder: str | Path, size: int, n_images: int) -> np.ndarray:
+    """Up to ``n_images`` images of ``folder`` (seeded choice) as a (B, 3, size, size) float32 RGB batch,
+    letterboxed exactly as :class:`lmdrepair.detect.onnx.OnnxDetector` feeds the network."""
+    from lmdrepair.detect.imageio import read_image
+    from lmdrepair.detect.onnx import letterbox, to_blob
 
-    h, w = img.shape[:2]
-    r = min(size / h, size / w)
-    nh, nw = round(h * r), round(w * r)
-    out = np.full((size, size, 3), 114, np.uint8)
-    top, left = (size - nh) // 2, (size - nw) // 2
-    out[top:top + nh, left:left + nw] = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_LINEAR)
-    return out[:, :, ::-1].transpose(2, 0, 1).astype(np.float32) / 255.0  # BGR → RGB, CHW
+    files = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in (".jpg", ".png", ".bmp"))
+    if not files:
+        raise SystemExit(f"error: {folder}: no images")
+    pick = np.random.default_rng(0).choice(len(files), min(n_images, len(files)), replace=False)
+    return to_blob([letterbox(read_image(files[i]), size)[0] for i in sorted(pick)])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,7 +49,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-images", type=int, default=256)
     a = ap.parse_args(argv)
 
-    import cv2
     import onnx
     import onnxruntime as ort
     from onnx import numpy_helper
@@ -93,10 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         raise SystemExit(f"error: parameters not set from the ONNX: {missing[:8]} ...")
 
-    files = sorted(p for p in Path(a.images).iterdir() if p.suffix.lower() in (".jpg", ".png", ".bmp"))
-    rng = np.random.default_rng(0)
-    files = [files[i] for i in sorted(rng.choice(len(files), min(a.n_images, len(files)), replace=False))]
-    batch = np.stack([letterbox(cv2.imread(str(p)), a.imgsz) for p in files])
+    batch = calibration_batch(a.images, a.imgsz, a.n_images)
 
     # exactness of the identity split: torch (eval) against onnxruntime on the same tensors
     sess = ort.InferenceSession(a.onnx, providers=["CPUExecutionProvider"])

@@ -30,12 +30,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import copy
 
-    import cv2
-
     from lmdrepair.detect.train import import_ultralytics
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from onnx_to_pt import letterbox
+    from onnx_to_pt import calibration_batch
 
     import_ultralytics(threads=2)
     import torch
@@ -58,10 +56,7 @@ def main(argv: list[str] | None = None) -> int:
             new[k] = v
     soup.load_state_dict(new)
 
-    files = sorted(p for p in Path(a.images).iterdir() if p.suffix.lower() in (".jpg", ".png", ".bmp"))
-    rng = np.random.default_rng(0)
-    files = [files[i] for i in sorted(rng.choice(len(files), min(a.n_images, len(files)), replace=False))]
-    batch = np.stack([letterbox(cv2.imread(str(p)), a.imgsz) for p in files])
+    batch = calibration_batch(a.images, a.imgsz, a.n_images)
     bns = [m for m in soup.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     for m in bns:
         m.reset_running_stats()
@@ -74,10 +69,10 @@ def main(argv: list[str] | None = None) -> int:
     ck = torch.load(a.ckpts[0], map_location="cpu", weights_only=False)
     ck.update(model=soup, ema=None, optimizer=None, updates=None, epoch=-1, date=time.strftime("%Y-%m-%dT%H:%M:%S"),
               soup={"checkpoints": [str(Path(p).resolve()) for p in a.ckpts], "weights": w.tolist(),
-                    "bn_images": len(files)})
+                    "bn_images": len(batch)})
     torch.save(ck, a.out)
     print(f"wrote {a.out}: {len(a.ckpts)} checkpoints, weights {np.round(w, 3).tolist()}, BatchNorm re-estimated on "
-          f"{len(files)} images")
+          f"{len(batch)} images")
     return 0
 
 
