@@ -123,6 +123,11 @@ def _offset_ok(surface: np.ndarray, off: np.ndarray, top_mm: float) -> bool:
     return bool((np.diff(r) > -1e-9).all() and r[-1] >= top_mm - 1e-6)
 
 
+def _travel_kinds(n: int) -> list[str]:
+    """Point kinds of an (n + 1)-point laser-off travel: lift, n - 1 travel points, above."""
+    return ["lift"] + ["travel"] * (n - 1) + ["above"]
+
+
 def build_transition(cell: Cell, r_part_mm: float, end: tuple, start: tuple, from_pass: int, to_pass: int,
                      top_end_mm: float, top_start_mm: float) -> Transition:
     """One transition from ``end`` to ``start``; each is ``(xyz (3,), wpr (3,), headstock_deg)`` or None.
@@ -173,11 +178,10 @@ def build_transition(cell: Cell, r_part_mm: float, end: tuple, start: tuple, fro
         rw = Slerp([0.0, 1.0], rots)(t).as_matrix()
         ruf = np.swapaxes(rz_deg(jj)[:, :3, :3], -1, -2) @ rw
         wt = wpr_from_matrix(ruf)
-        for i in range(n + 1):
-            xyz.append(pts[i])
-            wpr.append(wt[i])
-            j1.append(jj[i])
-            kind.append("lift" if i == 0 else "above" if i == n else "travel")
+        xyz += list(pts)
+        wpr += list(wt)
+        j1 += list(jj)
+        kind += _travel_kinds(n)
     elif end is not None:
         xyz.append(lift)
         wpr.append(we)
@@ -314,12 +318,11 @@ def build_transition_sphere(cell: Cell, r_part_mm: float, end: tuple | None, sta
         rots = Rotation.from_matrix(np.stack([Me[:3, :3] @ matrix_from_wpr(*we), Ms[:3, :3] @ matrix_from_wpr(*ws)]))
         rw = Slerp([0.0, 1.0], rots)(t).as_matrix()
         wt = wpr_from_matrix(np.swapaxes(Mt[:, :3, :3], -1, -2) @ rw)
-        for i in range(n + 1):
-            xyz.append(pts[i])
-            wpr.append(wt[i])
-            j1.append(jj[i])
-            j2.append(tt[i])
-            kind.append("lift" if i == 0 else "above" if i == n else "travel")
+        xyz += list(pts)
+        wpr += list(wt)
+        j1 += list(jj)
+        j2 += list(tt)
+        kind += _travel_kinds(n)
     elif end is not None:
         xyz.append(lift)
         wpr.append(we)
