@@ -64,9 +64,26 @@ def test_validate_maps_perfect_detector_scores_one(tmp_path, blob):
     assert m["map50"] == pytest.approx(1.0)
     assert m["per_kind_recall"]["ring"] == {"instances": 1, "found": 1, "recall": 1.0}
     assert m["mask_iou_mean"] > 0.9
+    assert m["centre_error_mm"]["found"] == 3 and m["centre_error_mm"]["max"] == pytest.approx(0.0, abs=1e-9)
     written = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     assert written["map50"] == m["map50"]
     assert (tmp_path / "eval" / "maps" / "m0.png").is_file()
+
+
+def test_validate_maps_centre_error_in_mm_of_a_shifted_detector(tmp_path, blob):
+    # px_per_mm 1 in the truth files: a detector whose boxes sit (3, 4) px off misses by 5 mm
+    src = _mask_folder(tmp_path / "maps", [[(100, 40, 140, 80)]])
+
+    class Off(blob):
+        def predict_batch(self, imgs, *a, **k):
+            out = super().predict_batch(imgs, *a, **k)
+            for d in out:
+                d.boxes = d.boxes + [3.0, 4.0, 3.0, 4.0]
+            return out
+
+    m = validate_maps(Off(), src, refine=False)
+    assert m["centre_error_mm"]["found"] == 1 and m["centre_error_mm"]["median"] == pytest.approx(5.0)
+    assert not m["refined"]
 
 
 def test_validate_maps_counts_a_missed_defect(tmp_path, blob):

@@ -90,3 +90,51 @@ def test_merge_hysteresis_keeps_extent_and_ignores_junk():
     assert len(raw.merged(0.3, member_ratio=1.0)) == 2
     # with a floor low enough to let the junk in, it grows the box
     assert raw.merged(0.3, member_ratio=0.1).boxes[0][3] == 40
+
+
+class _ShiftedBlob:
+    """A blob detector whose boxes sit a fixed (3, 2) px right/down of the blob in its input's pixels:
+    a bias that only the flipped views can cancel."""
+
+    def __init__(self, blob_cls):
+        self.inner = blob_cls()
+        for k in ("imgsz", "names", "px_per_mm", "tile", "tile_imgsz", "overlap", "conf", "iou", "path"):
+            setattr(self, k, getattr(self.inner, k))
+        self.batches = 0
+
+    def predict_batch(self, imgs, conf=0.25, iou=0.7, max_det=300, size=None):
+        self.batches += 1
+        out = self.inner.predict_batch(imgs, conf, iou, max_det, size)
+        for d in out:
+            d.boxes = d.boxes + [3.0, 2.0, 3.0, 2.0]
+        return out
+
+
+def test_refiner_cancels_a_view_bias_with_the_four_flips(blob):
+    from lmdrepair.detect.tiling import predict_map
+
+    img = _image([(100, 40, 130, 70)], h=120, w=300)
+    det = _ShiftedBlob(blob)
+    plain = predict_map(det, img, refine=False)
+    refined = predict_map(det, img)
+    assert len(plain) == len(refined) == 1
+    np.testing.assert_allclose(plain.boxes[0], [103, 42, 133, 72])
+    np.testing.assert_allclose(refined.boxes[0], [100, 40, 130, 70], atol=1e-9)
+    np.testing.assert_allclose(refined.scores, plain.scores)
+
+
+def test_refiner_leaves_boxes_that_do_not_fit_a_tile_and_caches(blob):
+    from lmdrepair.detect.tiling import BoxRefiner, map_tile_detections
+
+    img = _image([(20, 20, 70, 35), (150, 40, 180, 70)], h=120, w=300)  # 50 px wide: > 64 - 2 * 16
+    det = _ShiftedBlob(blob)
+    raw = map_tile_detections(det, img, conf=0.1)
+    ref = BoxRefiner(det, raw.image)
+    a = raw.merged(0.25, refiner=ref)
+    n = det.batches
+    b = raw.merged(0.5, refiner=ref)  # the same merged boxes again: answered from the cache
+    assert det.batches == n
+    np.testing.assert_allclose(a.boxes, b.boxes)
+    wide = np.argmax(a.boxes[:, 2] - a.boxes[:, 0])
+    np.testing.assert_allclose(a.boxes[wide], [23, 22, 73, 37])  # as merged, bias and all
+    np.testing.assert_allclose(a.boxes[1 - wide], [150, 40, 180, 70], atol=1e-9)

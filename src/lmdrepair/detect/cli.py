@@ -91,6 +91,8 @@ def val(
                                          "matrix); default: the model's card, else 0.25."),
     iou: Optional[float] = typer.Option(None, help="NMS IoU (default: the model card's, else 0.7)."),
     px_per_mm: Optional[float] = typer.Option(None, help="Surface maps without truth JSON: their scale, px/mm."),
+    refine: bool = typer.Option(True, "--refine/--no-refine", help="Surface maps: re-measure each box on a tile "
+                                "centred on it with flip test-time augmentation, as localize does."),
 ) -> None:
     """Evaluate an ONNX model (no torch): P, R, mAP@0.5, mAP@0.5:0.95, per-class AP, plots."""
     _check_fraction("--conf", conf)
@@ -108,7 +110,7 @@ def val(
 
         det = registry.load(model or "wear")
         with progress_callback("validating maps") as cb:
-            m = validate_maps(det, data, out, conf, px_per_mm, progress=cb)
+            m = validate_maps(det, data, out, conf, px_per_mm, progress=cb, refine=refine)
         typer.echo(per_kind_table(m))
         typer.echo(f"{m['images']} maps, {m['seconds_per_map']:.2f} s/map" + (f"; wrote {out}" if out else ""))
         return

@@ -146,7 +146,7 @@ def _mask_ious(truth: MapTruth, d: Detections) -> list[float]:
 def validate_maps(
     det: OnnxDetector, src: str | Path, out: str | Path | None = None, conf: float | None = None,
     px_per_mm: float | None = None, annotate: int = 12,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None, refine: bool = True,
 ) -> dict:
     """Run ``det`` on every map of a mask-layout folder; JSON-ready metrics (fractions in [0, 1]).
 
@@ -154,11 +154,14 @@ def validate_maps(
     the mask IoUs; ``px_per_mm`` gives the scale of maps that have no truth JSON. With
     ``out``, writes ``metrics.json``, ``per_kind.md``, ``pr_curve.png`` and the first
     ``annotate`` maps as ``maps/<stem>.png`` (truth green, predictions red) there, atomically.
+    ``refine``: boxes re-measured as ``localize`` does (:class:`lmdrepair.detect.tiling.BoxRefiner`).
+    The centre error (mm) of each true instance found at the operating point is the distance
+    between its box centre and the matched box's, for instances whose map gives its scale.
     """
     import cv2
 
     from lmdrepair.detect import plots
-    from lmdrepair.detect.tiling import map_tile_detections
+    from lmdrepair.detect.tiling import BoxRefiner, map_tile_detections
 
     src = Path(src)
     images = list_images(src / "images") if (src / "images").is_dir() else []
@@ -172,7 +175,7 @@ def validate_maps(
     tp_counts = np.zeros((len(grid), len(IOU_THRESHOLDS)))
     det_counts = np.zeros(len(grid))
     n_gt = n_op_tp = n_op_det = 0
-    kinds_found, mask_ious, drawn = {}, [], {}
+    kinds_found, mask_ious, drawn, centre_err = {}, [], {}, []
     t0 = time.perf_counter()
     for k, p in enumerate(images):
         truth = load_map_truth(p, src / "masks", src / "truth")
@@ -181,17 +184,24 @@ def validate_maps(
             raise InputError(f"{p}: mask size {truth.labels.shape[::-1]} differs from image {img.shape[1::-1]}")
         raw = map_tile_detections(det, img, truth.px_per_mm or px_per_mm, conf=min(grid[0], conf),
                                   full_turn=truth.full_turn)
+        refiner = BoxRefiner(det, raw.image) if refine else None
         gt_cls = np.full(len(truth.ids), cls, np.int64)
         n_gt += len(truth.ids)
         for i, t in enumerate(grid):
-            d_t = raw.merged(t, polygons=False)
+            d_t = raw.merged(t, polygons=False, refiner=refiner)
             tp_counts[i] += match_image(ImageResult(truth.boxes, gt_cls, d_t.boxes, d_t.scores, d_t.classes)).sum(0)
             det_counts[i] += len(d_t)
-        d = raw.merged(conf)
+        d = raw.merged(conf, refiner=refiner)
         tp_op = match_image(ImageResult(truth.boxes, gt_cls, d.boxes, d.scores, d.classes), np.array([0.5]))[:, 0]
         n_op_tp += int(tp_op.sum())
         n_op_det += len(d)
-        hit = (box_iou(truth.boxes, d.boxes) >= 0.5).any(1) if len(d) else np.zeros(len(truth.ids), bool)
+        iou_gd = box_iou(truth.boxes, d.boxes) if len(d) else np.zeros((len(truth.ids), 0))
+        hit = (iou_gd >= 0.5).any(1) if len(d) else np.zeros(len(truth.ids), bool)
+        scale = truth.px_per_mm or px_per_mm
+        if scale and len(d):
+            j = np.argmax(iou_gd, axis=1)[hit]
+            ctr = lambda b: (b[:, :2] + b[:, 2:]) / 2  # noqa: E731
+            centre_err += list(np.linalg.norm(ctr(truth.boxes[hit]) - ctr(d.boxes[j]), axis=1) / scale)
         for kind, h in zip(truth.kinds, hit):
             n, f = kinds_found.get(kind, (0, 0))
             kinds_found[kind] = (n + 1, f + int(h))
@@ -214,9 +224,14 @@ def validate_maps(
         "per_kind_recall": {k: {"instances": n, "found": f, "recall": f / n} for k, (n, f) in sorted(kinds_found.items())},
         "mask_iou_mean": float(np.mean(mask_ious)) if mask_ious else float("nan"),
         "mask_iou_median": float(np.median(mask_ious)) if mask_ious else float("nan"),
+        "centre_error_mm": {"found": len(centre_err), **({"mean": float(np.mean(centre_err)),
+                            "median": float(np.median(centre_err)), "p90": float(np.percentile(centre_err, 90)),
+                            "max": float(np.max(centre_err))} if centre_err else {})},
+        "refined": bool(refine),
         "threshold_sweep": sweep_rows(grid, tp_counts[:, 0], det_counts, n_gt),
         "model": str(det.path), "data": str(src),
-        "evaluation": "whole maps via predict_map (model scale, tiles, seam-aware), merged after thresholding; "
+        "evaluation": "whole maps via predict_map (model scale, tiles, seam-aware), merged after thresholding"
+                      f"{', boxes refined on centred tiles with flip TTA' if refine else ''}; "
                       "box IoU >= 0.5; AP over the thresholds of the sweep",
     }
     if out is not None:
@@ -242,6 +257,10 @@ def per_kind_table(m: dict) -> str:
     rows += ["", f"maps {m['images']}, instances {m['instances']}, threshold {m['conf']:.3g}: "
              f"P {100 * m['precision']:.1f} %, R {100 * m['recall']:.1f} %, box mAP@0.5 {100 * m['map50']:.1f} %, "
              f"mAP@0.5:0.95 {100 * m['map50_95']:.1f} %, mask IoU mean {100 * m['mask_iou_mean']:.1f} %"]
+    ce = m.get("centre_error_mm", {})
+    if ce.get("found"):
+        rows[-1] += (f"; box centre error {ce['median']:.2f} mm median, {ce['p90']:.2f} mm p90 "
+                     f"({ce['found']} found{', refined boxes' if m.get('refined') else ''})")
     rows += ["", "| threshold | P % | R % | F1 % | false positives | missed |", "|---:|---:|---:|---:|---:|---:|"]
     for r in m.get("threshold_sweep", [])[4::5]:
         rows.append(f"| {r['conf']:.2f} | {100 * r['precision']:.1f} | {100 * r['recall']:.1f} | {100 * r['f1']:.1f} | "

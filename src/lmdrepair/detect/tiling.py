@@ -12,6 +12,11 @@ box, the best score, and the union of the polygons. Detections of one tile are k
 the model's NMS left them. Thresholding is by hysteresis (:meth:`TileDetections.merged`):
 pieces down to half the score threshold join a merge, and an object is kept when its best
 piece reaches the threshold.
+
+Refinement (:class:`BoxRefiner`, on by default in :func:`predict_map`): a merged box is the
+union of pieces that tiles cut, so its ends come from views that saw only part of the
+defect. Each box that fits in a tile is measured again on one tile centred on it, under
+the four flips of that tile, and replaced by the score-weighted mean of the matching boxes.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from lmdrepair.detect.dataset import tile_origins
-from lmdrepair.detect.onnx import Detections, OnnxDetector
+from lmdrepair.detect.onnx import PAD_VALUE, Detections, OnnxDetector, box_iou
 from lmdrepair.errors import ParameterError
 
 
@@ -128,16 +133,19 @@ class TileDetections:
     width: int
     pad: int = 0
     scale_xy: tuple[float, float] = (1.0, 1.0)
+    image: np.ndarray | None = None  # the working image (seam padding included), for refinement
 
     def merged(self, conf: float = 0.0, merge_iou: float = 0.5, max_det: int = 3000,
-               polygons: bool = True, member_ratio: float = MEMBER_RATIO) -> Detections:
+               polygons: bool = True, member_ratio: float = MEMBER_RATIO,
+               refiner: "BoxRefiner | None" = None) -> Detections:
         """Detections merged across tiles (and the seam) whose best member scores ≥ ``conf``, image px.
 
         Hysteresis, as in edge linking: pieces scoring ≥ ``member_ratio * conf`` take part
         in merging, and a merged object is kept when its best piece reaches ``conf``. So a
         defect seen by three tiles keeps its full extent when one piece scores a little
         lower, while junk far below the threshold never grows a box. ``polygons=False``
-        skips the (slower) polygon unions.
+        skips the (slower) polygon unions. ``refiner`` re-measures the merged boxes
+        (:class:`BoxRefiner`, built on this pass's ``image``).
         """
         keep = np.nonzero(self.dets.scores >= conf * member_ratio)[0]
         d = self.dets.take(keep)
@@ -150,10 +158,115 @@ class TileDetections:
         d = d.take(np.nonzero(d.scores >= conf)[0])
         if self.pad:
             d = _drop_wrapped_duplicates(d, self.width, self.pad)
+        if refiner is not None:
+            d = refiner(d, polygons)
         sx, sy = self.scale_xy
         if sx != 1.0 or sy != 1.0:
             d = Detections(d.boxes / [sx, sy, sx, sy], d.scores, d.classes, [p / [sx, sy] for p in d.polygons])
         return d.take(np.arange(min(len(d), max_det)))
+
+
+REFINE_MARGIN_PX = 16  # a box is re-measured when it fits a tile with this much context on each side
+# score floor of the re-measuring views: fixed (not the threshold) so that a threshold sweep and
+# localize at any threshold see the same refined box for the same merged box
+REFINE_CONF = 0.1
+
+
+class BoxRefiner:
+    """Re-measure merged boxes on tiles centred on them, with flip test-time augmentation.
+
+    For each box (working-image px) no larger than ``tile - 2 * margin`` on either side, the
+    tile centred on it (shifted to stay inside the image) is run under the four flips
+    (none, left-right, up-down, both) in one batch; in each view the detection of highest
+    IoU with the box (≥ ``match_iou``) is mapped back, and the box becomes the score-weighted
+    mean of those matches (the polygon: the unflipped view's). Scores and classes are kept,
+    so thresholds mean what they meant. Results are cached per box, so a threshold sweep that
+    meets the same merged box again pays once.
+
+    Measured on 30 validation maps (seeds 200000-, 3 px/mm): median centre error of the
+    matched defects 0.51 → 0.34 mm, 90th percentile 1.47 → 1.15 mm (tools/train/refine_check.py).
+    """
+
+    def __init__(self, det: OnnxDetector, image: np.ndarray, conf: float = REFINE_CONF, iou: float = 0.7,
+                 margin: int = REFINE_MARGIN_PX, match_iou: float = 0.5):
+        self.det, self.image = det, image
+        self.conf, self.iou, self.margin, self.match_iou = float(conf), float(iou), int(margin), float(match_iou)
+        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray | None]] = {}
+
+    def _window(self, box: np.ndarray) -> tuple[int, int] | None:
+        T = self.det.tile
+        H, W = self.image.shape[:2]
+        w, h = box[2] - box[0], box[3] - box[1]
+        if H < T or W < T or not np.isfinite(box).all() or max(w, h) > T - 2 * self.margin or box[2] > W:
+            return None
+        x0 = int(round(min(max((box[0] + box[2] - T) / 2, 0), W - T)))
+        y0 = int(round(min(max((box[1] + box[3] - T) / 2, 0), H - T)))
+        return x0, y0
+
+    def _measure(self, boxes: np.ndarray, cls: np.ndarray) -> None:
+        """Fill the cache for ``boxes`` (K, 4) not yet in it."""
+        import cv2
+
+        T = self.det.tile
+        todo, crops, meta = [], [], []
+        for b, c in zip(boxes, cls):
+            key = b.tobytes() + int(c).to_bytes(8, "little")
+            if key in self._cache or key in todo:
+                continue
+            todo.append(key)
+            win = self._window(b)
+            if win is None:
+                self._cache[key] = (b, None)
+                continue
+            x0, y0 = win
+            crop = self.image[y0:y0 + T, x0:x0 + T]
+            for flip in (None, 1, 0, -1):  # cv2.flip codes: 1 left-right, 0 up-down, -1 both
+                crops.append(crop if flip is None else cv2.flip(crop, flip))
+                meta.append((key, b, int(c), x0, y0, flip))
+        if not crops:
+            return
+        outs = self.det.predict_batch(crops, self.conf, self.iou, size=self.det.tile_imgsz)
+        found: dict[bytes, list] = {}
+        for (key, b, c, x0, y0, flip), o in zip(meta, outs):
+            k = np.nonzero(o.classes == c)[0]
+            if not len(k):
+                continue
+            ob = o.boxes[k].copy()
+            if flip in (1, -1):
+                ob[:, [0, 2]] = T - ob[:, [2, 0]]
+            if flip in (0, -1):
+                ob[:, [1, 3]] = T - ob[:, [3, 1]]
+            ob += [x0, y0, x0, y0]
+            ious = box_iou(b[None], ob)[0]
+            j = int(np.argmax(ious))
+            if ious[j] >= self.match_iou:
+                poly = o.polygons[k[j]] + [x0, y0] if flip is None and o.polygons else None
+                found.setdefault(key, []).append((ob[j], float(o.scores[k[j]]), poly))
+        for key, b, *_ in meta:
+            if key in self._cache:
+                continue
+            m = found.get(key)
+            if not m:
+                self._cache[key] = (b, None)
+                continue
+            w = np.array([x[1] for x in m])
+            fused = (np.array([x[0] for x in m]) * w[:, None]).sum(0) / w.sum()
+            poly = next((x[2] for x in m if x[2] is not None), None)
+            self._cache[key] = (fused, poly)
+
+    def __call__(self, d: Detections, polygons: bool = True) -> Detections:
+        """``d`` (working-image px) with refined boxes (and polygons when ``polygons``)."""
+        if not len(d):
+            return d
+        self._measure(d.boxes, d.classes)
+        boxes = d.boxes.copy()
+        polys = list(d.polygons)
+        for i, (b, c) in enumerate(zip(d.boxes, d.classes)):
+            nb, poly = self._cache[b.tobytes() + int(c).to_bytes(8, "little")]
+            boxes[i] = nb
+            if polygons and polys and poly is not None and len(poly) >= 3:
+                polys[i] = poly
+        return Detections(boxes, d.scores, d.classes, polys, d.masks)
 
 
 def tile_detections(
@@ -163,19 +276,29 @@ def tile_detections(
     """Run ``det`` on every tile of an (H, W, 3) uint8 image; detections in image px, not merged.
 
     ``tile`` defaults to the model card's tile (else its ``imgsz``: no rescaling), ``overlap``
-    to the card's overlap for that tile, else a quarter tile. An image no larger than one
-    tile is run as a single letterboxed tile.
+    to the card's overlap for that tile, else a quarter tile. An image no larger than the
+    network input (``imgsz``) is run whole (:meth:`OnnxDetector.predict_image`, as ``detect val``
+    does); a crop smaller than the tile is padded to it, not enlarged.
     """
     tile = int(tile or det.tile)
     overlap = int((det.overlap if tile == det.tile else tile // 4) if overlap is None else overlap)
     if tile < 16 or not 0 <= overlap < tile:
         raise ParameterError(f"--tile {tile} / --overlap {overlap}: need tile >= 16 and 0 <= overlap < tile")
     H, W = img.shape[:2]
+    if H <= det.imgsz and W <= det.imgsz:
+        # an image no larger than the network input is run whole, as `detect val` scores it
+        d = det.predict_image(img, conf, iou)
+        return TileDetections(d, np.array([[0, 0, W, H]], np.int64), np.zeros(len(d), np.int64), W)
     windows = tile_grid(H, W, tile, overlap)
-    crops = [img[y0:y1, x0:x1] for x0, y0, x1, y1 in windows]
+    # a crop smaller than the tile (the image is) is padded to the tile, never enlarged: every tile
+    # keeps the pixel scale of the card's tile
+    crops = [_pad_to(img[y0:y1, x0:x1], tile) for x0, y0, x1, y1 in windows]
     # the card's tile runs at the card's tile input (tile_imgsz); any other tile is letterboxed to imgsz
     size = det.tile_imgsz if tile == det.tile else det.imgsz
     per_tile = det.predict_batch(crops, conf, iou, size=size)
+    for d, (x0, y0, x1, y1), c in zip(per_tile, windows, crops):
+        if c.shape[:2] != (y1 - y0, x1 - x0):
+            d.boxes = np.clip(d.boxes, 0, [x1 - x0, y1 - y0, x1 - x0, y1 - y0])
     boxes, scores, classes, polys, tile_of = [], [], [], [], []
     for k, (d, (x0, y0, _, _)) in enumerate(zip(per_tile, windows)):
         boxes.append(d.boxes + [x0, y0, x0, y0])
@@ -185,6 +308,16 @@ def tile_detections(
         polys += [p + [x0, y0] for p in d.polygons]
     all_d = Detections(np.concatenate(boxes), np.concatenate(scores), np.concatenate(classes), polys)
     return TileDetections(all_d, windows, np.concatenate(tile_of), W)
+
+
+def _pad_to(crop: np.ndarray, tile: int) -> np.ndarray:
+    """``crop`` padded right/bottom with the letterbox grey to ``tile`` x ``tile`` (unchanged when it is that)."""
+    h, w = crop.shape[:2]
+    if h >= tile and w >= tile:
+        return crop
+    out = np.full((max(h, tile), max(w, tile)) + crop.shape[2:], PAD_VALUE, crop.dtype)
+    out[:h, :w] = crop
+    return out
 
 
 def predict_tiled(
@@ -255,12 +388,13 @@ def map_tile_detections(
     if pad:
         work = np.concatenate([work, work[:, :pad]], axis=1)
     raw = tile_detections(det, work, det.tile, det.overlap, conf, iou)
-    return replace(raw, width=w_work, pad=pad, scale_xy=(w_work / W, work.shape[0] / H))
+    return replace(raw, width=w_work, pad=pad, scale_xy=(w_work / W, work.shape[0] / H), image=work)
 
 
 def predict_map(
     det: OnnxDetector, img: np.ndarray, px_per_mm: float | None = None, *, conf: float | None = None,
     iou: float = 0.7, merge_iou: float = 0.5, full_turn: bool = False, max_det: int = 3000,
+    refine: bool = True,
 ) -> Detections:
     """Detect damage on an unwrapped surface map; boxes and polygons in the map's pixels.
 
@@ -271,7 +405,9 @@ def predict_map(
     continues at its left edge; the first tile's worth of columns is appended on the right
     and a defect across the seam comes out once, as one box whose ``x2`` may exceed the
     map width (it wraps) — a band round the whole turn gets ``x1 = 0, x2 = width``.
+    ``refine``: re-measure each merged box on a tile centred on it (:class:`BoxRefiner`).
     """
     conf = det.conf if conf is None else float(conf)
     raw = map_tile_detections(det, img, px_per_mm, conf=conf * MEMBER_RATIO, iou=iou, full_turn=full_turn)
-    return raw.merged(conf, merge_iou, max_det)
+    refiner = BoxRefiner(det, raw.image, iou=iou) if refine else None
+    return raw.merged(conf, merge_iou, max_det, refiner=refiner)
