@@ -61,6 +61,8 @@ class TableDetector:
             out.append(Detections(r.boxes, r.scores, r.classes, []))
         return out
 
+    predict_whole = predict_batch  # whole images, no test-time augmentation
+
 
 def test_validate_on_voc_folder_writes_reports(tmp_path):
     src = tmp_path / "neu"

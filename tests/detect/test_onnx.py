@@ -126,3 +126,53 @@ def test_card_tile_runs_at_its_own_input_size(data_dir, tmp_path):
     assert len(other) != len(want) or not np.allclose(other.boxes, want.boxes)
     with pytest.raises(Exception, match="multiple of 32"):
         det.predict_batch([img], size=100)
+
+
+def test_card_tta_views_are_mirror_equivariant_and_pooled(data_dir, tmp_path):
+    onnx, base = _copy_with_card(data_dir, tmp_path, {"tta_sizes": [64, 32], "tta_flip_lr": True})
+    det = OnnxDetector(onnx, threads=1)
+    img = read_image(data_dir / "sample.png")
+    d = det.predict_whole([img], conf=0.01, iou=0.5)[0]
+    m = det.predict_whole([img[:, ::-1].copy()], conf=0.01, iou=0.5)[0]
+    # the views of the mirrored image are the mirrored views: the same detections, mirrored
+    w = img.shape[1]
+    order_d, order_m = np.lexsort((d.boxes[:, 0], -d.scores)), np.lexsort((-m.boxes[:, 2], -m.scores))
+    np.testing.assert_allclose(d.scores[order_d], m.scores[order_m], atol=1e-6)
+    np.testing.assert_allclose(d.boxes[order_d][:, [0, 2]], w - m.boxes[order_m][:, [2, 0]], atol=1e-3)
+    # pooled: at least as many candidates survive as in the plain view, and predict_image uses the views
+    plain = base.predict_batch([img], conf=0.01, iou=0.5)[0]
+    assert len(d) >= len(plain) and len(det.predict_image(img, conf=0.01, iou=0.5)) == len(d)
+    # no TTA in the card: predict_whole is predict_batch
+    one = base.predict_whole([img], conf=0.01, iou=0.5)[0]
+    np.testing.assert_allclose(one.boxes, plain.boxes)
+
+
+@pytest.mark.parametrize("card", [{"tta_sizes": [64, 50]}, {"tta_sizes": []}, {"tta_sizes": "64"},
+                                  {"tta_flip_lr": "yes"}])
+def test_card_tta_errors_name_the_card(data_dir, tmp_path, card):
+    from lmdrepair.errors import InputError
+
+    onnx, _ = _copy_with_card(data_dir, tmp_path, card)
+    with pytest.raises(InputError, match=r"m\.json: tta_"):
+        OnnxDetector(onnx, threads=1)
+
+
+def test_small_image_runs_whole_and_mid_size_crops_are_padded_not_enlarged(data_dir, tmp_path):
+    """An image no larger than imgsz is scored as `detect val` scores it; a crop smaller than the card's tile
+    is padded to the tile (its pixel scale kept), never letterboxed up to it."""
+    from lmdrepair.detect.tiling import _pad_to, tile_detections
+
+    det = OnnxDetector(data_dir / "tiny_det.onnx", threads=1)
+    small = read_image(data_dir / "sample.png")[:, :64]  # 64 x 64 = imgsz
+    got = predict_tiled(det, small, conf=0.01)
+    want = det.predict_image(small, conf=0.01)
+    np.testing.assert_allclose(got.boxes, want.boxes)
+    onnx, _ = _copy_with_card(data_dir, tmp_path, {"tile": 128, "overlap": 32, "tile_imgsz": 128})
+    big_tile = OnnxDetector(onnx, threads=1)
+    mid = np.tile(read_image(data_dir / "sample.png"), (2, 2, 1))[:100, :96]  # > imgsz, < tile
+    got = tile_detections(big_tile, mid, conf=0.01).dets
+    padded = _pad_to(mid, 128)
+    assert padded.shape[:2] == (128, 128) and (padded[:100, :96] == mid).all() and (padded[100:] == 114).all()
+    want = big_tile.predict_batch([padded], conf=0.01, size=128)[0]
+    np.testing.assert_allclose(got.boxes, np.clip(want.boxes, 0, [96, 100, 96, 100]))
+    assert np.all(got.boxes[:, 2] <= 96) and np.all(got.boxes[:, 3] <= 100)

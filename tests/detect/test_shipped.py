@@ -27,7 +27,8 @@ def test_matches_torch_reference(data_dir):
     det = registry.load("neu-det", threads=2)
     assert det.imgsz == ref["imgsz"]
     for name, exp in ref["images"].items():
-        d = det.predict_image(read_image(data_dir / name), conf=ref["conf"], iou=ref["iou"])
+        # one view (the torch reference is one), whatever test-time augmentation the card adds
+        d = det.predict_batch([read_image(data_dir / name)], conf=ref["conf"], iou=ref["iou"])[0]
         assert len(d) == len(exp["scores"]), name
         if len(d):
             np.testing.assert_allclose(d.boxes, exp["boxes"], atol=1.0)

@@ -281,6 +281,22 @@ class OnnxDetector:
         # optional per-class score thresholds chosen on validation data (card key ``class_conf``)
         self.iou = float(meta.get("iou", 0.7))
         self.class_conf = self._class_conf(meta.get("class_conf"))
+        # test-time augmentation of whole images (card keys ``tta_sizes``, ``tta_flip_lr``): the
+        # views' detections are pooled before one NMS (see predict_whole); none by default
+        self.tta_sizes, self.tta_flip_lr = self._tta(meta.get("tta_sizes"), meta.get("tta_flip_lr", False))
+
+    def _tta(self, sizes, flip) -> tuple[list[int], bool]:
+        card = self.path.with_suffix(".json")
+        if sizes is None:
+            sizes = [self.imgsz]
+        if (not isinstance(sizes, list) or not sizes
+                or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 32 and v % 32 == 0 for v in sizes)):
+            raise InputError(f"{card}: tta_sizes must be a list of network input sizes, multiples of 32")
+        if not isinstance(flip, bool):
+            raise InputError(f"{card}: tta_flip_lr must be true or false")
+        if self.nm and (len(sizes) > 1 or flip):
+            raise InputError(f"{card}: test-time augmentation is for detectors, not segmenters")
+        return [int(v) for v in sizes], flip
 
     def _class_conf(self, raw) -> np.ndarray | None:
         if raw is None:
@@ -363,7 +379,44 @@ class OnnxDetector:
             result.append(Detections(boxes, scores, cls, polys, masks if keep_masks else None))
         return result
 
+    def predict_whole(self, imgs: list[np.ndarray], conf: float = 0.25, iou: float = 0.7,
+                      max_det: int = 300) -> list[Detections]:
+        """Detect in whole images (each letterboxed whole), with the card's test-time augmentation.
+
+        Each image is run at every size of ``tta_sizes`` (default: ``imgsz`` alone) and, with
+        ``tta_flip_lr``, mirrored left-right too; the views' detections (mapped back to the
+        image) are pooled and one class-aware NMS at ``iou`` keeps the best. With one view this
+        is :meth:`predict_batch`. (NEU-DET, validation split: 224 + 192 px with mirrors 74.3 %
+        mAP@0.5 against 73.1 % for one view; docs/models.md.)
+        """
+        views = [(size, flip) for size in self.tta_sizes for flip in ((False, True) if self.tta_flip_lr else (False,))]
+        if len(views) == 1:
+            return self.predict_batch(imgs, conf, iou, max_det, size=views[0][0])
+        import cv2
+
+        per_view = []
+        for size, flip in views:
+            src = [cv2.flip(im, 1) for im in imgs] if flip else imgs
+            out = self.predict_batch(src, conf, iou, max_det, size=size)
+            if flip:
+                for im, d in zip(imgs, out):
+                    w = im.shape[1]
+                    d.boxes = np.column_stack([w - d.boxes[:, 2], d.boxes[:, 1], w - d.boxes[:, 0], d.boxes[:, 3]])
+            per_view.append(out)
+        result = []
+        for k in range(len(imgs)):
+            ds = [v[k] for v in per_view]
+            boxes = np.concatenate([d.boxes for d in ds]).reshape(-1, 4)
+            scores = np.concatenate([d.scores for d in ds])
+            classes = np.concatenate([d.classes for d in ds]).astype(np.int64)
+            keep = nms(boxes + (classes * MAX_WH)[:, None], scores, iou)[:max_det]
+            result.append(Detections(boxes[keep], scores[keep], classes[keep], []))
+        return result
+
     def predict_image(self, img: np.ndarray, conf: float = 0.25, iou: float = 0.7, max_det: int = 300,
                       keep_masks: bool = False) -> Detections:
-        """Detect in one image, letterboxed whole to ``imgsz`` (see :mod:`lmdrepair.detect.tiling` for big maps)."""
-        return self.predict_batch([img], conf, iou, max_det, keep_masks)[0]
+        """Detect in one image, letterboxed whole (with the card's test-time augmentation, see
+        :meth:`predict_whole`; :mod:`lmdrepair.detect.tiling` for big maps)."""
+        if keep_masks or len(self.tta_sizes) == 1 and not self.tta_flip_lr:
+            return self.predict_batch([img], conf, iou, max_det, keep_masks, size=self.tta_sizes[0])[0]
+        return self.predict_whole([img], conf, iou, max_det)[0]

@@ -109,7 +109,8 @@ def validate(
 ) -> dict:
     """Run ``det`` on every image of a labelled folder; metrics (see :mod:`lmdrepair.detect.metrics`).
 
-    Each image is letterboxed whole to the model size (no tiling). Predictions down to
+    Each image is letterboxed whole to the model size (no tiling; the card's test-time
+    augmentation, :meth:`OnnxDetector.predict_whole`). Predictions down to
     score 0.001 enter the APs; ``conf`` (one, or one per class) is the operating threshold for precision, recall
     and the confusion matrix. With ``out``, writes ``metrics.json``, ``per_class.md``,
     ``confusion_matrix.png`` and ``pr_curve.png`` there (atomically).
@@ -127,7 +128,7 @@ def validate(
     for k in range(0, len(anns), batch):
         chunk = anns[k : k + batch]
         imgs = [read_image(a.image) for a in chunk]
-        for a, d in zip(chunk, det.predict_batch(imgs, conf=0.001, iou=iou)):
+        for a, d in zip(chunk, det.predict_whole(imgs, conf=0.001, iou=iou)):
             gt_cls = np.array([lut[int(c)] for c in a.classes], np.int64)
             results.append(ImageResult(a.boxes, gt_cls, d.boxes, d.scores, d.classes))
     dt = time.perf_counter() - t0
