@@ -123,6 +123,7 @@ def run_case(name: str, full_frames: bool, keep: Path | None, det) -> dict:
     from lmdrepair.inspect.localize import defects_document, localize_map
     from lmdrepair.inspect.runfiles import read_inspection_run
     from lmdrepair.inspect.stitch import stitch_run, write_stitch
+    from lmdrepair.inspect.tables import rtz_to_xyz
     from lmdrepair.sim.camera import INSPECTION_ROI_ROWS
     from lmdrepair.sim.config import CameraConfig
     from lmdrepair.sim.presets import preset_part
@@ -153,6 +154,10 @@ def run_case(name: str, full_frames: bool, keep: Path | None, det) -> dict:
     dets, defects = localize_map(st.image, st.spatial_map, det)
     t_loc = time.perf_counter() - t0
     best, err = nearest_defect(defects, true_xyz)
+    # the region the defect's look darkens (what a camera can see), against the cavity's centre
+    vis = gt.get("visible_region")
+    vis_xyz = rtz_to_xyz(vis["centre_rtz"])[0] if vis else None
+    vis_err = float(np.linalg.norm(best.centre_xyz - vis_xyz)) if vis and best is not None else math.inf
     write_stitch(base / "stitched", st, {"run": str(run_dir)})
     doc = defects_document(defects, st.spatial_map, "wear", det.conf, str(base / "stitched" / "map.png"))
     (base / "defects.json").write_text(json.dumps(doc, indent=1) + "\n")
@@ -178,6 +183,8 @@ def run_case(name: str, full_frames: bool, keep: Path | None, det) -> dict:
         "saturated_fraction": st.report["saturated_fraction"], "unfilled_fraction": st.report["unfilled_fraction"],
         "detections": len(defects), "false_positives": len(defects) - (best is not None),
         "centre_error_mm": round(err, 3), "direct_map_centre_error_mm": round(derr, 3),
+        "visible_region_centre_error_mm": round(vis_err, 3),
+        "visible_region_offset_mm": vis["offset_from_centre_mm"] if vis else None,
         "theta_offset_px": {"max_abs": round(float(np.abs(off[good, 0]).max()), 3),
                             "median": round(float(np.median(off[good, 0])), 3)},
         "z_offset_px": {"max_abs": round(float(np.abs(off[good, 1]).max()), 3),
@@ -280,6 +287,9 @@ def main() -> None:
         print(f"{name}: centre error: {r['centre_error_mm']:.2f} mm (direct map: "
               f"{r['direct_map_centre_error_mm']:.2f} mm; "
               f"{r['detections']} detection(s), {r['false_positives']} false positive(s))")
+        if r["visible_region_offset_mm"] is not None:
+            print(f"{name}: centre error to the visibly darkened region: {r['visible_region_centre_error_mm']:.2f} mm "
+                  f"(that region's centre lies {r['visible_region_offset_mm']:.2f} mm from the cavity's)")
         print(f"{name}: theta offset vs direct map: max {r['theta_offset_px']['max_abs']:.2f} px, median "
               f"{r['theta_offset_px']['median']:+.2f} px; z offset max {r['z_offset_px']['max_abs']:.2f} px "
               f"({r['offset_windows']}/{r['offset_windows_total']} windows)")

@@ -23,7 +23,8 @@ def match_localized(defects: list, truth: dict) -> list[dict]:
     :meth:`lmdrepair.sim.Workpiece.ground_truth`. Returns per true defect: ``found``
     (box IoU ≥ 0.5 in the unwrapped (arc, z) plane), the region ``index``, the ``iou``,
     the centre error along the arc, along the axis and in total (mm; not meaningful for a
-    full-circumference ring along the arc, reported as 0 there).
+    full-circumference ring along the arc, reported as 0 there); when the truth gives the
+    defect's ``visible_region``, the centre error against that region's centre too.
     """
     R = float(truth["part"]["radius_mm"])
     rows = []
@@ -51,5 +52,13 @@ def match_localized(defects: list, truth: dict) -> list[dict]:
             e_ax = float(d.centre_rtz[2] - gt["centre_rtz"][2])
             row.update(centre_error_arc_mm=round(e_arc, 3), centre_error_axial_mm=round(e_ax, 3),
                        centre_error_mm=round(float(np.hypot(e_arc, e_ax)), 3))
+            vis = gt.get("visible_region")
+            if vis is not None:
+                # against the region the defect's look darkens: what a camera can localize at best
+                v_arc = 0.0 if b["full_circumference"] and d.full_circumference else \
+                    math.radians(((d.centre_rtz[1] - vis["centre_rtz"][1] + 180.0) % 360.0) - 180.0) * R
+                v_ax = float(d.centre_rtz[2] - vis["centre_rtz"][2])
+                row["visible_region_centre_error_mm"] = round(float(np.hypot(v_arc, v_ax)), 3)
+                row["visible_region_offset_mm"] = vis["offset_from_centre_mm"]
         rows.append(row)
     return rows

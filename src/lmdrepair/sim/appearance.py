@@ -122,31 +122,76 @@ class SurfaceAppearance:
             near = which >= 0
             if near.any():
                 idx = np.nonzero(near)[0]
-                w = which[idx]
-                ss = s[idx].astype(np.float32)
-                looks = self.defect_look
-                dark = np.array([lk["dark"] for lk in looks], np.float32)[w]
-                rpos = np.array([lk["rim_pos"] for lk in looks], np.float32)[w]
-                rwid = np.array([lk["rim_width"] for lk in looks], np.float32)[w]
-                rimk = np.array([lk["rim"] for lk in looks], np.float32)[w]
-                uoff = np.array([lk["u_off"] for lk in looks], np.float32)[w]
-                dmax = np.array([f.max_depth() for f in self.part.features], np.float32)[w]
-                inside = np.clip(depth[idx].astype(np.float32) / dmax, 0, 1)
-                zflip = np.float32(self.part.length_mm) - z[idx]
-                wobble = self.coarse(u[idx] * 2.0 + uoff, zflip)
-                s_eff = ss * (1.0 + 0.08 * wobble)
-                core = np.clip((1.05 - s_eff) / 0.25, 0, 1)
-                core = core * core * (3 - 2 * core)
-                rough = self.fine(u[idx] + uoff, zflip)
-                a = alb[idx] * (1.0 - dark * (0.5 * core + 0.5 * inside))
-                a = a * (1.0 + np.float32(c.defect_roughness) * core * rough)
-                ox = rimk * np.exp(-((s_eff - rpos) / rwid) ** 2) * (0.7 + 0.3 * wobble)
-                ox = np.clip(ox, 0, 1)
-                alb[idx] = a * (1.0 - 0.35 * ox)
+                factor, core, ox = self._defect_terms(u[idx], z[idx], depth[idx], s[idx], which[idx])
+                alb[idx] = alb[idx] * factor
                 spec[idx] = spec[idx] * (1.0 - 0.8 * core) * (1.0 - ox)
                 oxide = np.zeros(theta.shape, np.float32)
                 oxide[idx] = ox
         return np.clip(alb, 0.0, 1.5), np.maximum(spec, 0.0), oxide, near
+
+    def _defect_terms(self, u: np.ndarray, z: np.ndarray, depth: np.ndarray, s: np.ndarray, which: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At points near defect ``which`` (arc ``u`` mm, ``z`` mm, ``depth`` mm, normalised distance ``s``):
+        the albedo factor of the defect's look, its dark core weight and its oxide-rim weight (float32).
+
+        The look's outline is the geometric one stretched by a slow wobble (±8 % of ``s``), as
+        discolouration of worn steel does not follow the cavity's edge exactly."""
+        c = self.cfg
+        ss = s.astype(np.float32)
+        looks = self.defect_look
+        dark = np.array([lk["dark"] for lk in looks], np.float32)[which]
+        rpos = np.array([lk["rim_pos"] for lk in looks], np.float32)[which]
+        rwid = np.array([lk["rim_width"] for lk in looks], np.float32)[which]
+        rimk = np.array([lk["rim"] for lk in looks], np.float32)[which]
+        uoff = np.array([lk["u_off"] for lk in looks], np.float32)[which]
+        dmax = np.array([f.max_depth() for f in self.part.features], np.float32)[which]
+        inside = np.clip(depth.astype(np.float32) / dmax, 0, 1)
+        zflip = np.float32(self.part.length_mm) - z
+        wobble = self.coarse(u * 2.0 + uoff, zflip)
+        s_eff = ss * (1.0 + 0.08 * wobble)
+        core = np.clip((1.05 - s_eff) / 0.25, 0, 1)
+        core = core * core * (3 - 2 * core)
+        rough = self.fine(u + uoff, zflip)
+        factor = (1.0 - dark * (0.5 * core + 0.5 * inside)) * (1.0 + np.float32(c.defect_roughness) * core * rough)
+        ox = np.clip(rimk * np.exp(-((s_eff - rpos) / rwid) ** 2) * (0.7 + 0.3 * wobble), 0, 1)
+        return factor * (1.0 - 0.35 * ox), core, ox
+
+    def visible_extent(self, index: int, darkening: float = 0.2, step_mm: float | None = None) -> dict | None:
+        """Where defect ``index`` visibly darkens the surface: the (theta, z) box of the points
+        whose albedo its look lowers by at least ``darkening`` (0.2 = 20 %), on a grid of
+        ``step_mm`` (default: extent / 400, at least 0.05 mm).
+
+        Returns ``{"theta_min_deg", "theta_max_deg", "z_min_mm", "z_max_mm", "centre_theta_deg",
+        "centre_z_mm"}`` (theta through the 0/360 seam when the box does) or ``None`` when no
+        point reaches it. A camera sees this region, not the cavity's outline: the difference
+        between the two centres is what no camera localisation can beat on that defect.
+        """
+        f = self.part.features[index]
+        R = self.part.radius_mm
+        margin = 0.25 * max(f.z_max - f.z_min, 2 * f.half_theta * R)
+        z0, z1 = f.z_min - margin, f.z_max + margin
+        half_t = math.pi if f.full_circumference else min(math.pi, f.half_theta + margin / R)
+        step = step_mm or max(0.05, max(z1 - z0, 2 * half_t * R) / 400.0)
+        th = f.theta_c + np.arange(-half_t, half_t, step / R)
+        zz = np.arange(z0, z1, step)
+        T, Z = np.meshgrid(th, zz)
+        depth, s, which = self.part.depth_rad(T.ravel(), Z.ravel(), with_s=True)
+        own = np.nonzero(which == index)[0]
+        if not own.size:
+            return None
+        u = np.mod(T.ravel()[own], TWO_PI) * np.float32(R)
+        factor, _, _ = self._defect_terms(u, Z.ravel()[own], depth[own], s[own], which[own])
+        dark = np.zeros(T.size, bool)
+        dark[own] = factor <= 1.0 - darkening
+        dark = dark.reshape(T.shape)
+        if not dark.any():
+            return None
+        rows, cols = np.nonzero(dark.any(1))[0], np.nonzero(dark.any(0))[0]
+        t0, t1 = th[cols.min()], th[cols.max()]
+        zmin, zmax = float(zz[rows.min()]), float(zz[rows.max()])
+        return {"theta_min_deg": math.degrees(t0) % 360.0, "theta_max_deg": math.degrees(t1) % 360.0,
+                "z_min_mm": zmin, "z_max_mm": zmax, "centre_theta_deg": math.degrees((t0 + t1) / 2) % 360.0,
+                "centre_z_mm": (zmin + zmax) / 2, "darkening": darkening, "step_mm": step}
 
     def colourise(self, grey: np.ndarray, oxide: np.ndarray | None) -> np.ndarray:
         """``(N,)`` grey -> ``(N, 3)`` RGB with the metal tint and the oxide tint."""

@@ -469,9 +469,14 @@ class Workpiece:
 
     # ------------------------------------------------------------ ground truth
     def ground_truth(self) -> dict:
-        """Ground truth of every defect (mm, degrees): centres, boxes, area, depth, volume."""
+        """Ground truth of every defect (mm, degrees): centres, boxes, area, depth, volume, and the
+        region its look visibly darkens under the part's own appearance (``visible_region``: what a
+        camera can localize, see :meth:`lmdrepair.sim.appearance.SurfaceAppearance.visible_extent`)."""
+        from lmdrepair.sim.appearance import SurfaceAppearance
+
         R = self.radius_mm
         defects = []
+        look = SurfaceAppearance(self) if self.features else None
         for f in self.features:
             tc, zc = f.centre_theta_z()
             tdeg = math.degrees(tc) % 360.0
@@ -505,6 +510,15 @@ class Workpiece:
                 "volume_mm3": f.volume_mm3(),
                 "outline_theta_z": f.outline().tolist(),
             }
+            vis = look.visible_extent(f.index)
+            if vis is not None:
+                entry["visible_region"] = {
+                    "centre_rtz": [R, vis["centre_theta_deg"], vis["centre_z_mm"]],
+                    "theta_deg": [vis["theta_min_deg"], vis["theta_max_deg"]],
+                    "z_mm": [vis["z_min_mm"], vis["z_max_mm"]],
+                    "darkening": vis["darkening"],
+                    "offset_from_centre_mm": _surface_distance(R, (tdeg, zc), (vis["centre_theta_deg"], vis["centre_z_mm"])),
+                }
             if isinstance(f, PitBandFeature):
                 entry["pits"] = [{"theta_deg": math.degrees(u / R) % 360.0, "z_mm": z, "radius_mm": r, "depth_mm": d}
                                  for u, z, r, d in zip(f.pit_u, f.pit_z, f.pit_r, f.pit_d)]
@@ -597,6 +611,12 @@ def _rim_margin(f: Feature) -> float:
     if isinstance(f, GrooveFeature):
         return 0.5 * f.h
     return 0.5 * min(f.a, f.b)
+
+
+def _surface_distance(radius_mm: float, a_theta_z: tuple[float, float], b_theta_z: tuple[float, float]) -> float:
+    """Distance (mm) on the unwrapped surface between two (theta deg, z mm) points, theta through the seam."""
+    dt = (b_theta_z[0] - a_theta_z[0] + 180.0) % 360.0 - 180.0
+    return math.hypot(math.radians(dt) * radius_mm, b_theta_z[1] - a_theta_z[1])
 
 
 def _xyz(r: float, theta_deg: float, z: float) -> list[float]:
