@@ -63,6 +63,14 @@ def test_reuse_rerun_on_change_and_to(run_copy, tmp_path, capsys):
                  "localize", "--json"]) == 0
     st = {s["name"]: s["status"] for s in json.loads(capsys.readouterr().out)["stages"]}
     assert st["stitch"] == "reused" and st["localize"] == "done"
+    # a stage done by other code (another lmdrepair) runs again
+    man = json.loads((run_copy / "manifest.json").read_text())
+    man["stages"]["localize"]["code_sha256"] = "0" * 64
+    (run_copy / "manifest.json").write_text(json.dumps(man))
+    assert main(["run", "--cell", cell, "--part", str(p2), "--out", str(run_copy), "--virtual", "--to",
+                 "localize", "--json"]) == 0
+    st = {s["name"]: s["status"] for s in json.loads(capsys.readouterr().out)["stages"]}
+    assert st["stitch"] == "reused" and st["localize"] == "done"
     # an output edited by hand is not trusted: the stage runs again
     (run_copy / "map" / "map.png").write_bytes(b"garbage")
     assert main(args) == 0

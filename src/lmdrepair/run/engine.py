@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import functools
+import hashlib
 import platform
 import sys
 import time
@@ -46,6 +48,19 @@ def versions() -> dict:
         with contextlib.suppress(metadata.PackageNotFoundError):
             out[pkg] = metadata.version(pkg)
     return out
+
+
+@functools.lru_cache(maxsize=1)
+def code_sha256() -> str:
+    """SHA-256 of the installed package's code and shipped models (every file under ``lmdrepair/``
+    except caches): a stage done by other code is not reused, whatever the version number says."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                    and p.suffix not in (".pyc", ".pyo")):
+        h.update(str(f.relative_to(root)).encode() + b"\0")
+        h.update(f.read_bytes())
+    return h.hexdigest()
 
 
 def _stage_index(name: str | None, default: int) -> int:
@@ -164,7 +179,8 @@ def _run_stage(stage: Stage, ctx: RunContext, man: dict, ui: "_Progress", force:
     ph = hash_params(params)
     prev = man["stages"].get(stage.name, {})
     if (not force and prev.get("status") == "done" and prev.get("inputs") == hashes
-            and prev.get("params_sha256") == ph and prev.get("outputs") == _outputs(ctx, stage)
+            and prev.get("params_sha256") == ph and prev.get("code_sha256") == code_sha256()
+            and prev.get("outputs") == _outputs(ctx, stage)
             and all(v is not None for v in prev.get("outputs", {}).values())):
         ui.line(stage, "reused", f"{prev.get('elapsed_s', 0):.1f} s when run")
         return {**base, "status": "reused", "elapsed_s": prev.get("elapsed_s"), "summary": prev.get("summary", {}),
@@ -185,7 +201,7 @@ def _run_stage(stage: Stage, ctx: RunContext, man: dict, ui: "_Progress", force:
         if isinstance(result.get(key), str) and "not available" in result[key]:
             note = result[key]
     man["stages"][stage.name] = {"status": "done", "inputs": hashes, "params": params, "params_sha256": ph,
-                                 "outputs": _outputs(ctx, stage), "elapsed_s": round(dt, 3), "summary": result,
+                                 "code_sha256": code_sha256(), "outputs": _outputs(ctx, stage), "elapsed_s": round(dt, 3), "summary": result,
                                  "note": note}
     write_manifest(ctx.out, man)
     ui.line(stage, "done", f"{dt:.1f} s")
@@ -239,6 +255,9 @@ def headline(ctx: RunContext) -> dict:
         h["defects_found"] = acc["truth_found"]
         h["defects_true"] = acc["truth_defects"]
         h["max_centre_error_mm"] = acc["max_centre_error_mm"]
+    pl = _load(ctx.p("plan", "summary.json"))
+    if pl is not None and pl.get("max_scanned_damage_centre_error_mm") is not None:
+        h["max_scanned_damage_centre_error_mm"] = pl["max_scanned_damage_centre_error_mm"]
     tp = _load(ctx.p("tof_plan", "regions.json"))
     if tp is not None:
         h["regions_scanned"] = len(tp["regions"])

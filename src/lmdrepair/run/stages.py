@@ -545,18 +545,42 @@ def _plan(ctx: RunContext, stage: Path) -> dict:
                 skipped.append({"region": k, "reason": str(exc)})
                 continue
             raise type(exc)(f"region {k} (cloud/region_{k}.pcd): {exc}") from None
-        rows.append({"region": k, "layers": res.n_layers, "processing_paths": res.toolpaths.n_paths,
-                     "building_edge_mm": round(res.building_edge_mm, 4)})
+        row = {"region": k, "layers": res.n_layers, "processing_paths": res.toolpaths.n_paths,
+               "building_edge_mm": round(res.building_edge_mm, 4)}
+        if ctx.virtual and res.damage_extent is not None:
+            row.update(_scanned_damage_vs_truth(ctx, res.damage_extent))
+        rows.append(row)
         ctx.progress(i + 1, len(ids))
     if not rows:
         raise InputError(f"no scanned region has damage below the build target ({skipped[0]['reason']})")
     out = {"regions": len(rows), "layers": sum(r["layers"] for r in rows),
            "processing_paths": sum(r["processing_paths"] for r in rows), "per_region": rows}
+    errs = [r["scanned_damage_centre_error_mm"] for r in rows if "scanned_damage_centre_error_mm" in r]
+    if errs:
+        out["max_scanned_damage_centre_error_mm"] = max(errs)
+        _json(stage / "summary.json", out)
     if skipped:
         out["not_planned"] = skipped
         out["note"] = "not planned (no damage below the build target): " + ", ".join(
             f"region {r['region']}" for r in skipped)
     return out
+
+
+def _scanned_damage_vs_truth(ctx: RunContext, extent) -> dict:
+    """The damage the ToF cloud shows (``plan.extent``) against the nearest true defect: the distance
+    (mm, part frame, both on the nominal surface) from the centre of the scanned damage's box to the
+    centre of the defect's box — the cell's localisation after its scan, which sees depth where the
+    camera sees discolouration — and from the depth-weighted centroid (closer on a symmetric cavity,
+    farther on a band of pits, whose deepest pits pull it off the band's middle)."""
+    truth = ctx.workpiece().ground_truth()["defects"]
+    if not truth:
+        return {}
+    c = np.asarray(extent.centre_xyz_mm, float)
+    d = [float(np.linalg.norm(c - np.asarray(t["centre_xyz"], float))) for t in truth]
+    j = int(np.argmin(d))
+    cen = float(np.linalg.norm(np.asarray(extent.centroid_xyz_mm, float) - np.asarray(truth[j]["centre_xyz"], float)))
+    return {"scanned_damage_defect": truth[j]["id"], "scanned_damage_centre_error_mm": round(d[j], 3),
+            "scanned_damage_centroid_error_mm": round(cen, 3)}
 
 
 # ------------------------------------------------------------------ 9. deposit (sim clad)
