@@ -159,3 +159,31 @@ def test_convex_polygon_traces_stay_inside(seed, theta0, step):
     # one trace per mid-line sample inside the hull's z extent
     n_lines = int(math.floor((hull[:, 1].max() - hull[:, 1].min()) / step + 1e-9)) + 1
     assert len(tr) == n_lines
+
+
+def test_polygon_margin_is_an_offset_on_every_side(tmp_path):
+    """A long thin mask (a groove 4 mm wide, 40 mm long) grows by the margin across its width too,
+    not only at its far corners."""
+    from lmdrepair.inspect.tof_plan import regions_from_defects
+
+    R, ppm = 25.0, 6.0
+    W = int(round(2 * math.pi * R * ppm))
+    # groove along theta: arc 20..60 mm, z 40..44 mm, drawn as the 4-corner polygon a mask gives
+    corners_mm = np.array([[20, 40], [60, 40], [60, 44], [20, 44.0]])
+    poly = (corners_mm * ppm).tolist()
+    doc = {"spatial_map": {"px_per_mm": ppm, "radius_mm": R, "theta0_deg": 0.0, "z0_mm": 0.0, "width_px": W,
+                           "height_px": 600},
+           "defects": [{"index": 0, "repairable": True, "full_circumference": False, "theta_min_deg": 45.8,
+                        "theta_max_deg": 137.5, "z_min_mm": 40, "z_max_mm": 44, "polygon_px": poly}]}
+    (tmp_path / "d.json").write_text(json.dumps(doc))
+    (region,), _, _ = regions_from_defects(tmp_path / "d.json", margin_mm=3.0)
+    from shapely.geometry import Point, Polygon
+
+    P = region.polygon_deg_mm
+    arc = np.radians(P[:, 0]) * R
+    grown = Polygon(np.column_stack([arc, P[:, 1]]))
+    # across the middle of its length the region now spans z 37..47 (the margin on both long sides) ...
+    assert grown.buffer(1e-6).contains(Point(40, 37.0)) and grown.buffer(1e-6).contains(Point(40, 47.0))
+    assert not grown.contains(Point(40, 36.8)) and not grown.contains(Point(40, 47.2))
+    # ... and runs 3 mm beyond each end
+    assert arc.min() == pytest.approx(17.0, abs=0.05) and arc.max() == pytest.approx(63.0, abs=0.05)

@@ -257,7 +257,7 @@ def regions_from_defects(path: str | os.PathLike, *, use: str = "polygon", margi
     """Regions from ``lmdrepair inspect localize``'s defects JSON: boxes (θ range + z range) or the mask
     polygons through the file's spatial map. Returns ``(regions, radius_mm, mapped z range)``.
     Only repairable partial regions unless ``include_all``. ``margin_mm`` widens boxes on every side
-    and pushes polygon vertices out from the centroid."""
+    and offsets polygons outward by that distance on the surface (every edge, not only the corners)."""
     from lmdrepair.inspect.spatial_map import SpatialMap
 
     path = Path(path)
@@ -285,11 +285,7 @@ def regions_from_defects(path: str | os.PathLike, *, use: str = "polygon", margi
             rtz = smap.pixel_to_rtz(poly[:, 0], poly[:, 1])
             P = np.column_stack([_unwrap_polygon(rtz[:, 1]), rtz[:, 2]])
             if margin_mm > 0:
-                c = P.mean(axis=0)
-                d_mm = np.column_stack([(P[:, 0] - c[0]) * math.radians(1) * R, P[:, 1] - c[1]])
-                nrm = np.linalg.norm(d_mm, axis=1, keepdims=True)
-                d_mm = d_mm * (1 + margin_mm / np.maximum(nrm, 1e-9))
-                P = np.column_stack([c[0] + d_mm[:, 0] / (math.radians(1) * R), c[1] + d_mm[:, 1]])
+                P = _offset_polygon(P, margin_mm, R)
             out.append(Region(P, name))
         else:
             full = bool(d.get("full_circumference", False))
@@ -298,6 +294,24 @@ def regions_from_defects(path: str | os.PathLike, *, use: str = "polygon", margi
                                   float(d["z_min_mm"]) - margin_mm, float(d["z_max_mm"]) + margin_mm, name))
     z_rng = (smap.z0_mm, smap.z0_mm + smap.height_px / smap.px_per_mm)
     return out, R, z_rng
+
+
+def _offset_polygon(P: np.ndarray, margin_mm: float, radius_mm: float) -> np.ndarray:
+    """Polygon ``(K, 2)`` of (θ deg unwrapped, z mm) grown outward by ``margin_mm`` on the surface.
+
+    A true offset (shapely ``buffer`` in arc-mm × z-mm, mitred corners): pushing the vertices out from
+    the centroid widens a long thin mask (a groove) mostly along its length and barely across it."""
+    from shapely.geometry import Polygon
+
+    k = math.radians(1.0) * radius_mm  # arc mm per degree
+    poly = Polygon(np.column_stack([P[:, 0] * k, P[:, 1]])).buffer(0)
+    if poly.is_empty:
+        return P
+    if poly.geom_type == "MultiPolygon":
+        poly = max(poly.geoms, key=lambda g: g.area)
+    grown = poly.buffer(margin_mm, join_style=2, mitre_limit=2.0)
+    xy = np.asarray(grown.exterior.coords, float)[:-1]
+    return np.column_stack([xy[:, 0] / k, xy[:, 1]])
 
 
 def parse_box(text: str) -> Region:
