@@ -72,6 +72,22 @@ def _region_test(plan):
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), p=params)
 def test_planner_invariants(seed, p):
+    check_planner_invariants(seed, p)
+
+
+def test_planner_invariants_bent_sliver_under_layer_top():
+    """A shrunk hypothesis failure: layer 2's gap below the hatch is a sliver just under the layer
+    top, bent along the top's iso-line; the one fill plane across its middle missed one arm
+    (98.6% covered) until a second fill pass ran on what the first left uncovered."""
+    p = {"clad_height_mm": 1.0, "clad_width_mm": 5.0, "pitch_ratio": 0.9375, "clad_orientation_deg": 0.0,
+         "cross_hatching": False, "layer_offset": 0.5, "tilt_limit_deg": 10.0}
+    plan = check_planner_invariants(142, p)
+    assert plan.layer_plans[1].bead_coverage == 1.0
+
+
+def check_planner_invariants(seed: int, p: dict):
+    """Plan :func:`damaged_patch` ``seed`` with the drawn parameters ``p`` and check the plan's
+    geometric invariants; returns the plan."""
     pts = damaged_patch(seed)
     p = dict(p)
     width = p.pop("clad_width_mm")
@@ -149,6 +165,7 @@ def test_planner_invariants(seed, p):
         # a single grid sample may fall in a sliver below the gap-fill threshold (5% of a width^2)
         missed = int(round((1 - covered) * len(region)))
         assert covered >= 0.99 or missed <= 1, f"layer {lay.index}: {covered:.3%} covered"
+    return plan
 
 
 def test_internal_surface_builds_toward_axis():

@@ -454,6 +454,9 @@ def fill_clads(raster: RegionRaster, mask: np.ndarray, gap: np.ndarray, width_mm
     the last clad) gets
     clipper planes of the layer's orientation across it, 0.9 clad widths
     apart, trimmed along the clad to the patch's extent plus half a width.
+    A plane gives a clad only where it crosses the layer region, so a patch
+    bent away from its planes keeps uncovered arms: the planner runs this
+    again on what the fills leave (``planner.FILL_PASSES``).
     """
     if not gap.any():
         return PathSet.empty()

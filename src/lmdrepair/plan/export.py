@@ -87,6 +87,7 @@ def plan_summary(plan: RepairPlan) -> dict:
         "machining_allowance_mm": plan.config.machining_allowance_mm,
         "scan_noise_mm": round(plan.noise_mm, 6),
         "repair_region_faces": plan.repair_faces,
+        "damage_extent": plan.damage_extent.to_dict() if plan.damage_extent is not None else None,
         "tilt_clamped_points": int(tp.clamped.sum()),
         "tilt_reference": "build direction at the point (radial on CYL/SPH, +z on CART), the vertical once "
                           "the positioner has turned (and, SPH, tilted) the point to the top",
@@ -114,6 +115,11 @@ def plan_summary(plan: RepairPlan) -> dict:
                          "tilt deg (0 with a headstock)",
             "layers_ply": "part frame, mm",
             "unwrapping": "u = R_ref*theta (from seam_deg), v = z, h = r (CYL)",
+            "damage_extent": "box of the cloud vertices whose smoothed height lies more than "
+                             "min_damage_depth_mm below the nominal surface (no blend margin): u_mm, v_mm "
+                             "[min, max] unwrapped; centre_xyz_mm part frame on the nominal surface; CYL only "
+                             "(else null): centre_rtz [r mm, theta deg, z mm], theta_deg [min, max] (max > 360 "
+                             "when the box crosses 0 deg), z_mm [min, max]; max_depth_mm smoothed",
         },
     }
 

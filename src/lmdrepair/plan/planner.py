@@ -23,6 +23,7 @@ from lmdrepair.plan.clean import CleanReport, clean_point_cloud
 from lmdrepair.plan.config import RepairConfig, SurfaceSide
 from lmdrepair.plan.contour import DamageField, RegionRaster, coverage_fraction, deposit_share, fill_clads, \
     gap_mask, nearer_paths, trimmed_contour_paths, uncovered_distance
+from lmdrepair.plan.extent import DamageExtent, damage_extent
 from lmdrepair.plan.interpolate import drop_short_paths, path_tangents, point_codes, resample_paths
 from lmdrepair.plan.layers import LayerSurface, layer_count, mesh_edges, slice_layer
 from lmdrepair.plan.limits import check_plan_work
@@ -112,6 +113,8 @@ class RepairPlan:
     """robust sigma of the scan about its clad-scale smoothed surface (``plan.smooth``)"""
     repair_faces: int = 0
     """damage-mesh faces in the repair region (damage deeper than min_damage_depth_mm + blend margin)"""
+    damage_extent: DamageExtent | None = None
+    """box and centre of the scanned damage (``plan.extent``; same criterion as the region, no margin)"""
 
     @property
     def n_layers(self) -> int:
@@ -291,6 +294,7 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     clad = clad_parameters(s0, s1 - s0, cfg.max_pitch_mm, cfg.clad_width_mm, cfg.clad_orientation_deg)
 
     region = repair_region(mesh_v, mesh_f, v_smooth_h, side * target, cfg)
+    extent = damage_extent(uvh, smooth.height_mm, side * target, cfg.min_damage_depth_mm, unwrapping)
     rep_f = mesh_f[region]
     field = DamageField.build(mesh_v, rep_f, v_nrm)
     period = 2 * np.pi * unwrapping.r_ref_mm if full else None
@@ -318,7 +322,12 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     report("done", 1.0)
     return RepairPlan(cfg, clean, unwrapping, build, edge, thickness, xyz, mesh_v, mesh_f, limit, full, clad,
                       layers, plans, toolpaths, raw_total, time.perf_counter() - t_start,
-                      nominal_target_mm=target, noise_mm=smooth.noise_mm, repair_faces=int(region.sum()))
+                      nominal_target_mm=target, noise_mm=smooth.noise_mm, repair_faces=int(region.sum()),
+                      damage_extent=extent)
+
+
+FILL_PASSES = 3
+"""gap-fill passes per layer at most (``_plan_layer``); each runs on what the ones before left uncovered"""
 
 
 def _flat_on_floor(paths: PathSet, bottom_mm: float) -> PathSet:
@@ -391,17 +400,32 @@ def _plan_layer(layer: LayerSurface, cfg: RepairConfig, field: DamageField, rast
     paths = PathSet.concat(hatch, contour)
     d_hc = nearer_paths(raster, d_h, contour.polylines_uv(), width) if contour.n_paths else d_h
     gap_hc = gap_mask(raster, mask, d_hc, width) if contour.n_paths else gap_h
-    raw_fill = fill_clads(raster, mask, gap_hc, width, alpha, layer.vertices, layer.faces, layer.vertex_normals)
-    fill = _prepare(_flat_on_floor(raw_fill, lo), cfg, unwrapping, short)
     p = max(clad.pitch_mm, 1e-9)
+    # A fill plane yields a clad only where it crosses the layer region: across a patch bent along
+    # the region's edge (a sliver under the layer top following an oblique iso-line) the plane at
+    # the patch's middle misses the arms that leave it. The next pass places planes across what
+    # the fills before it left uncovered, counting only pixels beyond the bead's reach (margin 0,
+    # the coverage criterion: the first pass's conservative margin would add clads along the
+    # edges of beads that already cover); each fill deposits only what its own gap needs.
+    fills, shares_f, n_raw_fill = [], [], 0
+    d_f, gap_f = d_hc, gap_hc
+    for _ in range(FILL_PASSES):
+        raw_fill = fill_clads(raster, mask, gap_f, width, alpha, layer.vertices, layer.faces, layer.vertex_normals)
+        n_raw_fill += len(raw_fill.points)
+        fill = _prepare(_flat_on_floor(raw_fill, lo), cfg, unwrapping, short)
+        if fill.n_paths == 0:
+            break
+        fills.append(fill)
+        shares_f.append(deposit_share(raster, gap_f, width, p, fill.points))
+        d_f = nearer_paths(raster, d_f, fill.polylines_uv(), width)
+        gap_f = gap_mask(raster, mask, d_f, width, margin_px=0.0)
     share_h = np.ones(len(hatch.points))
     if shifted and len(offsets) > 1 and hatch.n_paths:
         outer = np.isin(np.round(hatch.clipper, 9), np.round(offsets[[0, -1]], 9))
         share_h[np.repeat(outer, np.diff(hatch.ptr))] = 0.5
     share_c = deposit_share(raster, gap_h, width, p, contour.points)
-    share_f = deposit_share(raster, gap_hc, width, p, fill.points)
-    allp = PathSet.concat(hatch, contour, fill)
-    share = np.concatenate([share_h, share_c, share_f])
+    allp = PathSet.concat(hatch, contour, *fills)
+    share = np.concatenate([share_h, share_c, *shares_f])
     # order the passes, carrying each point's share along (stored in a copy's clipper slot per point)
     tagged = replace(allp, clipper=np.arange(allp.n_paths, dtype=float))
     swing = 0.0 if unwrapping.system is ProcessingSystem.CART else SWING_WEIGHT
@@ -412,8 +436,8 @@ def _plan_layer(layer: LayerSurface, cfg: RepairConfig, field: DamageField, rast
     paths = replace(ordered, clipper=allp.clipper[idx])
     share = share[rows]
     # = bead_coverage(raster, hi, paths.polylines_uv(), width), without redrawing every pass
-    coverage = coverage_fraction(raster, mask, nearer_paths(raster, d_hc, fill.polylines_uv(), width), width)
-    plan = LayerPlan(k, clad, shifted, offsets, len(raw.points) + n_raw_contour + len(raw_fill.points),
+    coverage = coverage_fraction(raster, mask, d_f, width)
+    plan = LayerPlan(k, clad, shifted, offsets, len(raw.points) + n_raw_contour + n_raw_fill,
                      paths.n_paths, len(paths.points), contour.n_paths, coverage)
     return plan, paths, share
 
