@@ -9,7 +9,7 @@ NEU=${NEU_DET:-/work/shared/datasets/neu-det}
 cd "$TRAIN_DIR"
 L="$REPO/.venv/bin/lmdrepair"
 mk() { local d=$1; shift; [ -d "$d/images" ] || $L sim map-set -o "$d" "$@" > /dev/null; }
-mkdir -p data/test eval/r3-test
+mkdir -p data/test eval/${ROUND:-r3}-test
 mk data/test/fresh-3 --count 150 --seed 300000
 mk data/test/fresh-608 --count 60 --seed 400000 --px-per-mm 6.08
 mk data/test/nf-3 --count 20 --seed 500000 --nuisances 6 --no-damage --textures "$NEU"
@@ -17,18 +17,18 @@ mk data/test/nd-3 --count 20 --seed 510000 --nuisances 6 --textures "$NEU"
 mk data/test/nf-608 --count 20 --seed 600000 --nuisances 6 --no-damage --textures "$NEU" --px-per-mm 6.08
 mk data/test/nd-608 --count 20 --seed 610000 --nuisances 6 --textures "$NEU" --px-per-mm 6.08
 for s in fresh-3 fresh-608 nf-3 nd-3 nf-608 nd-608; do
-  rm -rf eval/r3-test/$s && $L detect val data/test/$s --model wear --out eval/r3-test/$s > eval/r3-test/$s.txt
+  rm -rf eval/${ROUND:-r3}-test/$s && $L detect val data/test/$s --model wear --out eval/${ROUND:-r3}-test/$s > eval/${ROUND:-r3}-test/$s.txt
 done
 if [ "${PER_KIND:-1}" = 1 ]; then
   i=0
   for k in stain oil fingerprint oxidation scale fretting scratch glare blur exposure seam turning_band keyway hole shoulder; do
     mk data/test/kind-$k --count 10 --seed $((520000 + 1000 * i)) --nuisances $k:2 --no-damage --textures "$NEU"
-    rm -rf eval/r3-test/kind-$k && $L detect val data/test/kind-$k --model wear --out eval/r3-test/kind-$k > /dev/null
+    rm -rf eval/${ROUND:-r3}-test/kind-$k && $L detect val data/test/kind-$k --model wear --out eval/${ROUND:-r3}-test/kind-$k > /dev/null
     i=$((i + 1))
   done
 fi
 cd "$REPO"
-.venv/bin/python - "$TRAIN_DIR/eval/r3-test" <<'PY'
+.venv/bin/python - "$TRAIN_DIR/eval/${ROUND:-r3}-test" <<'PY'
 import json, sys
 from pathlib import Path
 ev = Path(sys.argv[1])

@@ -183,8 +183,10 @@ class BoxRefiner:
     so thresholds mean what they meant. Results are cached per box, so a threshold sweep that
     meets the same merged box again pays once.
 
-    Measured on 30 validation maps (seeds 200000-, 3 px/mm): median centre error of the
-    matched defects 0.51 → 0.34 mm, 90th percentile 1.47 → 1.15 mm (tools/train/refine_check.py).
+    Measured with the round-3 ``wear`` model on its 80 validation maps (``lmdrepair detect val
+    DIR`` against ``--no-refine``; seeds 200000-, 3 px/mm): box centre error of the found defects
+    0.48 → 0.31 mm median, 1.37 → 1.15 mm 90th percentile; box mAP@0.5 95.4 → 96.1 %,
+    mAP@0.5:0.95 75.9 → 78.2 %; recall and false positives unchanged.
     """
 
     def __init__(self, det: OnnxDetector, image: np.ndarray, conf: float = REFINE_CONF, iou: float = 0.7,
