@@ -21,7 +21,7 @@ localization:
   max_axial_mm: null
 tof_scan:
   margin_mm: 3.0             # scan this far around each region
-  step_mm: 1.0               # zigzag step along the axis
+  step_mm: 0.5               # zigzag step along the axis: <= 1/8 of the narrowest damage (the 4 mm groove)
   resolution_deg: 1.0        # angular spacing of readings along a trace
 virtual:                     # used by --virtual only
   preset: small              # built-in virtual part (small, case1, case2) ... or part_file: a sim part YAML
