@@ -61,7 +61,7 @@ def print_summary(s) -> None:
     if h.get("max_centre_error_mm") is not None:
         parts.append(f"centre error ≤ {h['max_centre_error_mm']:.2f} mm")
     if h.get("max_scanned_damage_centre_error_mm") is not None:
-        parts.append(f"after the ToF scan ≤ {h['max_scanned_damage_centre_error_mm']:.2f} mm")
+        parts.append(f"ToF-scanned damage box centre ≤ {h['max_scanned_damage_centre_error_mm']:.2f} mm")
     for key, label in (("layers", "layers"), ("cycle_time_s", "cycle time (s)"),
                        ("planner_cycle_time_s", "planner cycle time (s)"), ("filled_fraction", "filled fraction"),
                        ("unreachable", "unreachable points")):
