@@ -386,7 +386,7 @@ class OnnxDetector:
         Each image is run at every size of ``tta_sizes`` (default: ``imgsz`` alone) and, with
         ``tta_flip_lr``, mirrored left-right too; the views' detections (mapped back to the
         image) are pooled and one class-aware NMS at ``iou`` keeps the best. With one view this
-        is :meth:`predict_batch`. (NEU-DET, validation split: 224 + 192 px with mirrors 74.3 %
+        is :meth:`predict_batch`. (NEU-DET, validation split: 224 + 192 px with mirrors 74.4 %
         mAP@0.5 against 73.1 % for one view; docs/models.md.)
         """
         views = [(size, flip) for size in self.tta_sizes for flip in ((False, True) if self.tta_flip_lr else (False,))]
