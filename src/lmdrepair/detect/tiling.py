@@ -172,6 +172,10 @@ REFINE_MARGIN_PX = 16  # a box is re-measured when it fits a tile with this much
 REFINE_CONF = 0.1
 
 
+def _box_key(box: np.ndarray, cls) -> bytes:
+    return np.asarray(box, np.float64).tobytes() + int(cls).to_bytes(8, "little")
+
+
 class BoxRefiner:
     """Re-measure merged boxes on tiles centred on them, with flip test-time augmentation.
 
@@ -210,12 +214,13 @@ class BoxRefiner:
         import cv2
 
         T = self.det.tile
-        todo, crops, meta = [], [], []
+        todo: dict[bytes, np.ndarray] = {}
+        crops, meta = [], []
         for b, c in zip(boxes, cls):
-            key = b.tobytes() + int(c).to_bytes(8, "little")
+            key = _box_key(b, c)
             if key in self._cache or key in todo:
                 continue
-            todo.append(key)
+            todo[key] = b
             win = self._window(b)
             if win is None:
                 self._cache[key] = (b, None)
@@ -244,7 +249,7 @@ class BoxRefiner:
             if ious[j] >= self.match_iou:
                 poly = o.polygons[k[j]] + [x0, y0] if flip is None and o.polygons else None
                 found.setdefault(key, []).append((ob[j], float(o.scores[k[j]]), poly))
-        for key, b, *_ in meta:
+        for key, b in todo.items():
             if key in self._cache:
                 continue
             m = found.get(key)
@@ -264,7 +269,7 @@ class BoxRefiner:
         boxes = d.boxes.copy()
         polys = list(d.polygons)
         for i, (b, c) in enumerate(zip(d.boxes, d.classes)):
-            nb, poly = self._cache[b.tobytes() + int(c).to_bytes(8, "little")]
+            nb, poly = self._cache[_box_key(b, c)]
             boxes[i] = nb
             if polygons and polys and poly is not None and len(poly) >= 3:
                 polys[i] = poly

@@ -91,6 +91,12 @@ class DamageExtent:
         }
 
 
+def damaged(smooth_h_mm: np.ndarray, h_nominal_mm: float, min_damage_depth_mm: float) -> np.ndarray:
+    """``(N,)`` bool: smoothed heights more than ``min_damage_depth_mm`` below the nominal ``h``
+    (the one damage criterion of the planner: its repair region and this extent)."""
+    return np.asarray(smooth_h_mm, dtype=float) < h_nominal_mm - min_damage_depth_mm
+
+
 def _circular_span(t: np.ndarray) -> tuple[float, float]:
     """Shortest arc ``(start rad in [0, 2pi), length rad)`` holding every angle of ``t``:
     the complement of the largest gap between the sorted angles (wrap gap included)."""
@@ -124,12 +130,12 @@ def damage_extent(uvh: np.ndarray, smooth_h_mm: np.ndarray, h_nominal_mm: float,
     """
     uvh = np.asarray(uvh, dtype=float)
     smooth_h_mm = np.asarray(smooth_h_mm, dtype=float)
-    damaged = smooth_h_mm < h_nominal_mm - min_damage_depth_mm  # exactly repair_region's test
+    hit = damaged(smooth_h_mm, h_nominal_mm, min_damage_depth_mm)
     depth = h_nominal_mm - smooth_h_mm
-    if not damaged.any():
+    if not hit.any():
         raise InputError(f"no damage deeper than min_damage_depth_mm = {min_damage_depth_mm:g} mm below "
                          f"the target")
-    uv = uvh[damaged, :2]
+    uv = uvh[hit, :2]
     system = unwrapping.system
     s, R = float(unwrapping.side), unwrapping.r_ref_mm
     if system is ProcessingSystem.CART:
@@ -145,7 +151,7 @@ def damage_extent(uvh: np.ndarray, smooth_h_mm: np.ndarray, h_nominal_mm: float,
         u_contig = s * R * (t_lo + np.mod(t - t_lo, TWO_PI))
     v0, v1 = float(uv[:, 1].min()), float(uv[:, 1].max())
     cu, cv = 0.5 * (u0 + u1), 0.5 * (v0 + v1)
-    w = (h_nominal_mm - min_damage_depth_mm) - smooth_h_mm[damaged]  # > 0 on every damaged vertex
+    w = (h_nominal_mm - min_damage_depth_mm) - smooth_h_mm[hit]  # > 0 on every damaged vertex
     gu, gv = float(np.average(u_contig, weights=w)), float(np.average(uv[:, 1], weights=w))
     xyz, gxyz = unwrapping.inverse(np.array([[cu, cv, h_nominal_mm], [gu, gv, h_nominal_mm]]))
     nominal = h_nominal_mm / s
@@ -156,7 +162,7 @@ def damage_extent(uvh: np.ndarray, smooth_h_mm: np.ndarray, h_nominal_mm: float,
         theta = (th0, th1)
         z = (v0, v1)
         rtz = (nominal, _deg_360(0.5 * (th0 + th1)), cv)
-    return DamageExtent(system, int(damaged.sum()), float(depth[damaged].max()), u0, u1, v0, v1, (cu, cv),
+    return DamageExtent(system, int(hit.sum()), float(depth[hit].max()), u0, u1, v0, v1, (cu, cv),
                         _xyz(xyz), float(nominal), (gu, gv), _xyz(gxyz), rtz, theta, z)
 
 
@@ -164,4 +170,4 @@ def _xyz(p: np.ndarray) -> tuple[float, float, float]:
     return float(p[0]), float(p[1]), float(p[2])
 
 
-__all__ = ["DamageExtent", "damage_extent"]
+__all__ = ["DamageExtent", "damage_extent", "damaged"]

@@ -23,7 +23,7 @@ from lmdrepair.plan.clean import CleanReport, clean_point_cloud
 from lmdrepair.plan.config import RepairConfig, SurfaceSide
 from lmdrepair.plan.contour import DamageField, RegionRaster, coverage_fraction, deposit_share, fill_clads, \
     gap_mask, nearer_paths, trimmed_contour_paths, uncovered_distance
-from lmdrepair.plan.extent import DamageExtent, damage_extent
+from lmdrepair.plan.extent import DamageExtent, damage_extent, damaged as damaged_vertices
 from lmdrepair.plan.interpolate import drop_short_paths, path_tangents, point_codes, resample_paths
 from lmdrepair.plan.layers import LayerSurface, layer_count, mesh_edges, slice_layer
 from lmdrepair.plan.limits import check_plan_work
@@ -224,7 +224,7 @@ def repair_region(mesh_v: np.ndarray, mesh_f: np.ndarray, smooth_h: np.ndarray, 
     A face belongs to the region when a corner is damaged or lies within the
     margin (in the unwrapped plane) of a damaged vertex.
     """
-    damaged = smooth_h < h_nominal - cfg.min_damage_depth_mm
+    damaged = damaged_vertices(smooth_h, h_nominal, cfg.min_damage_depth_mm)
     if not damaged.any():
         raise InputError(f"no damage deeper than min_damage_depth_mm = {cfg.min_damage_depth_mm:g} mm below "
                          f"the target")

@@ -535,6 +535,7 @@ def _plan(ctx: RunContext, stage: Path) -> dict:
     if not ids:
         raise InputError(f"{ctx.p('cloud')}: no region_<k>.pcd clouds")
     rows, skipped = [], []
+    truth = ctx.workpiece().ground_truth()["defects"] if ctx.virtual else []
     for i, k in enumerate(ids):
         try:
             res = run_plan(ctx.p("cloud", f"region_{k}.pcd"), stage / f"region_{k}", cfg, quiet=True)
@@ -547,8 +548,8 @@ def _plan(ctx: RunContext, stage: Path) -> dict:
             raise type(exc)(f"region {k} (cloud/region_{k}.pcd): {exc}") from None
         row = {"region": k, "layers": res.n_layers, "processing_paths": res.toolpaths.n_paths,
                "building_edge_mm": round(res.building_edge_mm, 4)}
-        if ctx.virtual and res.damage_extent is not None:
-            row.update(_scanned_damage_vs_truth(ctx, res.damage_extent))
+        if truth and res.damage_extent is not None:
+            row.update(_scanned_damage_vs_truth(truth, res.damage_extent))
         rows.append(row)
         ctx.progress(i + 1, len(ids))
     if not rows:
@@ -558,23 +559,21 @@ def _plan(ctx: RunContext, stage: Path) -> dict:
     errs = [r["scanned_damage_centre_error_mm"] for r in rows if "scanned_damage_centre_error_mm" in r]
     if errs:
         out["max_scanned_damage_centre_error_mm"] = max(errs)
-        _json(stage / "summary.json", out)
     if skipped:
         out["not_planned"] = skipped
         out["note"] = "not planned (no damage below the build target): " + ", ".join(
             f"region {r['region']}" for r in skipped)
+    _json(stage / "summary.json", out)
     return out
 
 
-def _scanned_damage_vs_truth(ctx: RunContext, extent) -> dict:
+def _scanned_damage_vs_truth(truth: list[dict], extent) -> dict:
     """The damage the ToF cloud shows (``plan.extent``) against the nearest true defect: the distance
     (mm, part frame, both on the nominal surface) from the centre of the scanned damage's box to the
     centre of the defect's box — the cell's localisation after its scan, which sees depth where the
     camera sees discolouration — and from the depth-weighted centroid (closer on a symmetric cavity,
-    farther on a band of pits, whose deepest pits pull it off the band's middle)."""
-    truth = ctx.workpiece().ground_truth()["defects"]
-    if not truth:
-        return {}
+    farther on a band of pits, whose deepest pits pull it off the band's middle). ``truth``: the
+    ground truth's ``defects`` (not empty)."""
     c = np.asarray(extent.centre_xyz_mm, float)
     d = [float(np.linalg.norm(c - np.asarray(t["centre_xyz"], float))) for t in truth]
     j = int(np.argmin(d))
