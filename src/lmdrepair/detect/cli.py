@@ -93,6 +93,8 @@ def val(
     px_per_mm: Optional[float] = typer.Option(None, help="Surface maps without truth JSON: their scale, px/mm."),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Surface maps: re-measure each box on a tile "
                                 "centred on it with flip test-time augmentation, as localize does."),
+    verify: bool = typer.Option(True, "--verify/--no-verify", help="Surface maps: drop the boxes the card's "
+                                "second-stage verifier judges not damage, as localize does."),
 ) -> None:
     """Evaluate an ONNX model (no torch): P, R, mAP@0.5, mAP@0.5:0.95, per-class AP, plots."""
     _check_fraction("--conf", conf)
@@ -110,7 +112,7 @@ def val(
 
         det = registry.load(model or "wear")
         with progress_callback("validating maps") as cb:
-            m = validate_maps(det, data, out, conf, px_per_mm, progress=cb, refine=refine)
+            m = validate_maps(det, data, out, conf, px_per_mm, progress=cb, refine=refine, verify=verify)
         typer.echo(per_kind_table(m))
         typer.echo(f"{m['images']} maps, {m['seconds_per_map']:.2f} s/map" + (f"; wrote {out}" if out else ""))
         return

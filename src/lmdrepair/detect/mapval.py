@@ -146,7 +146,7 @@ def _mask_ious(truth: MapTruth, d: Detections) -> list[float]:
 def validate_maps(
     det: OnnxDetector, src: str | Path, out: str | Path | None = None, conf: float | None = None,
     px_per_mm: float | None = None, annotate: int = 12,
-    progress: Callable[[int, int], None] | None = None, refine: bool = True,
+    progress: Callable[[int, int], None] | None = None, refine: bool = True, verify: bool = True,
 ) -> dict:
     """Run ``det`` on every map of a mask-layout folder; JSON-ready metrics (fractions in [0, 1]).
 
@@ -154,14 +154,15 @@ def validate_maps(
     the mask IoUs; ``px_per_mm`` gives the scale of maps that have no truth JSON. With
     ``out``, writes ``metrics.json``, ``per_kind.md``, ``pr_curve.png`` and the first
     ``annotate`` maps as ``maps/<stem>.png`` (truth green, predictions red) there, atomically.
-    ``refine``: boxes re-measured as ``localize`` does (:class:`lmdrepair.detect.tiling.BoxRefiner`).
+    ``refine``: boxes re-measured as ``localize`` does (:class:`lmdrepair.detect.tiling.BoxRefiner`);
+    ``verify``: the card's verifier drops boxes as ``localize`` does (:mod:`lmdrepair.detect.verify`).
     The centre error (mm) of each true instance found at the operating point is the distance
     between its box centre and the matched box's, for instances whose map gives its scale.
     """
     import cv2
 
     from lmdrepair.detect import plots
-    from lmdrepair.detect.tiling import BoxRefiner, map_tile_detections
+    from lmdrepair.detect.tiling import BoxRefiner, map_tile_detections, verify_pass
 
     src = Path(src)
     images = list_images(src / "images") if (src / "images").is_dir() else []
@@ -175,6 +176,7 @@ def validate_maps(
     tp_counts = np.zeros((len(grid), len(IOU_THRESHOLDS)))
     det_counts = np.zeros(len(grid))
     n_gt = n_op_tp = n_op_det = 0
+    verified = False
     kinds_found, mask_ious, drawn, centre_err = {}, [], {}, []
     t0 = time.perf_counter()
     for k, p in enumerate(images):
@@ -185,13 +187,15 @@ def validate_maps(
         raw = map_tile_detections(det, img, truth.px_per_mm or px_per_mm, conf=min(grid[0], conf),
                                   full_turn=truth.full_turn)
         refiner = BoxRefiner(det, raw.image) if refine else None
+        verifier = verify_pass(det, raw) if verify else None
+        verified = verified or verifier is not None
         gt_cls = np.full(len(truth.ids), cls, np.int64)
         n_gt += len(truth.ids)
         for i, t in enumerate(grid):
-            d_t = raw.merged(t, polygons=False, refiner=refiner)
+            d_t = raw.merged(t, polygons=False, refiner=refiner, verifier=verifier)
             tp_counts[i] += match_image(ImageResult(truth.boxes, gt_cls, d_t.boxes, d_t.scores, d_t.classes)).sum(0)
             det_counts[i] += len(d_t)
-        d = raw.merged(conf, refiner=refiner)
+        d = raw.merged(conf, refiner=refiner, verifier=verifier)
         tp_op = match_image(ImageResult(truth.boxes, gt_cls, d.boxes, d.scores, d.classes), np.array([0.5]))[:, 0]
         n_op_tp += int(tp_op.sum())
         n_op_det += len(d)
@@ -227,11 +231,12 @@ def validate_maps(
         "centre_error_mm": {"found": len(centre_err), **({"mean": float(np.mean(centre_err)),
                             "median": float(np.median(centre_err)), "p90": float(np.percentile(centre_err, 90)),
                             "max": float(np.max(centre_err))} if centre_err else {})},
-        "refined": bool(refine),
+        "refined": bool(refine), "verified": verified,
         "threshold_sweep": sweep_rows(grid, tp_counts[:, 0], det_counts, n_gt),
         "model": str(det.path), "data": str(src),
         "evaluation": "whole maps via predict_map (model scale, tiles, seam-aware), merged after thresholding"
-                      f"{', boxes refined on centred tiles with flip TTA' if refine else ''}; "
+                      f"{', boxes refined on centred tiles with flip TTA' if refine else ''}"
+                      f"{', second-stage verifier' if verified else ''}; "
                       "box IoU >= 0.5; AP over the thresholds of the sweep",
     }
     if out is not None:
@@ -256,7 +261,8 @@ def per_kind_table(m: dict) -> str:
         rows.append(f"| {kind} | {r['instances']} | {r['found']} | {100 * r['recall']:.1f} |")
     rows += ["", f"maps {m['images']}, instances {m['instances']}, threshold {m['conf']:.3g}: "
              f"P {100 * m['precision']:.1f} %, R {100 * m['recall']:.1f} %, box mAP@0.5 {100 * m['map50']:.1f} %, "
-             f"mAP@0.5:0.95 {100 * m['map50_95']:.1f} %, mask IoU mean {100 * m['mask_iou_mean']:.1f} %"]
+             f"mAP@0.5:0.95 {100 * m['map50_95']:.1f} %, mask IoU mean {100 * m['mask_iou_mean']:.1f} %"
+             f"{' (second-stage verifier on)' if m.get('verified') else ''}"]
     ce = m.get("centre_error_mm", {})
     if ce.get("found"):
         rows[-1] += (f"; box centre error {ce['median']:.2f} mm median, {ce['p90']:.2f} mm p90 "

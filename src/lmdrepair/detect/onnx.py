@@ -284,6 +284,22 @@ class OnnxDetector:
         # test-time augmentation of whole images (card keys ``tta_sizes``, ``tta_flip_lr``): the
         # views' detections are pooled before one NMS (see predict_whole); none by default
         self.tta_sizes, self.tta_flip_lr = self._tta(meta.get("tta_sizes"), meta.get("tta_flip_lr", False))
+        # second-stage box check on surface maps (card key ``verifier``, lmdrepair.detect.verify)
+        self.verifier = self._verifier(meta.get("verifier"), n)
+
+    def _verifier(self, spec, threads: int):
+        if spec is None:
+            return None
+        card = self.path.with_suffix(".json")
+        if (not isinstance(spec, dict) or set(spec) != {"model", "min_prob"} or not isinstance(spec["model"], str)
+                or isinstance(spec["min_prob"], bool) or not isinstance(spec["min_prob"], (int, float))
+                or not 0.0 <= float(spec["min_prob"]) <= 1.0):
+            raise InputError(f"{card}: verifier must be {{\"model\": \"<file>.onnx\", \"min_prob\": <0..1>}}")
+        if not self.px_per_mm:
+            raise InputError(f"{card}: a verifier needs the card's px_per_mm (it measures boxes in mm)")
+        from lmdrepair.detect.verify import BoxVerifier
+
+        return BoxVerifier(card.parent / spec["model"], float(spec["min_prob"]), threads)
 
     def _tta(self, sizes, flip) -> tuple[list[int], bool]:
         card = self.path.with_suffix(".json")

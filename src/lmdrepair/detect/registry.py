@@ -10,8 +10,8 @@ MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 
 def available() -> list[str]:
-    """Names of the shipped ONNX models, sorted."""
-    return sorted(p.stem for p in MODELS_DIR.glob("*.onnx"))
+    """Names of the shipped ONNX detectors, sorted (a card's second-stage ``*-verify.onnx`` is part of its model)."""
+    return sorted(p.stem for p in MODELS_DIR.glob("*.onnx") if not p.stem.endswith("-verify"))
 
 
 def resolve(model: str | Path) -> Path:

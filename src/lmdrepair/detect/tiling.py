@@ -22,12 +22,16 @@ the four flips of that tile, and replaced by the score-weighted mean of the matc
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lmdrepair.detect.dataset import tile_origins
 from lmdrepair.detect.onnx import PAD_VALUE, Detections, OnnxDetector, box_iou
 from lmdrepair.errors import ParameterError
+
+if TYPE_CHECKING:
+    from lmdrepair.detect.verify import VerifyPass
 
 
 def tile_grid(height: int, width: int, tile: int, overlap: int) -> np.ndarray:
@@ -137,7 +141,7 @@ class TileDetections:
 
     def merged(self, conf: float = 0.0, merge_iou: float = 0.5, max_det: int = 3000,
                polygons: bool = True, member_ratio: float = MEMBER_RATIO,
-               refiner: "BoxRefiner | None" = None) -> Detections:
+               refiner: "BoxRefiner | None" = None, verifier: "VerifyPass | None" = None) -> Detections:
         """Detections merged across tiles (and the seam) whose best member scores ≥ ``conf``, image px.
 
         Hysteresis, as in edge linking: pieces scoring ≥ ``member_ratio * conf`` take part
@@ -145,7 +149,8 @@ class TileDetections:
         defect seen by three tiles keeps its full extent when one piece scores a little
         lower, while junk far below the threshold never grows a box. ``polygons=False``
         skips the (slower) polygon unions. ``refiner`` re-measures the merged boxes
-        (:class:`BoxRefiner`, built on this pass's ``image``).
+        (:class:`BoxRefiner`, built on this pass's ``image``); ``verifier`` then drops the boxes its
+        second-stage check judges not damage (:class:`lmdrepair.detect.verify.VerifyPass`).
         """
         keep = np.nonzero(self.dets.scores >= conf * member_ratio)[0]
         d = self.dets.take(keep)
@@ -160,6 +165,8 @@ class TileDetections:
             d = _drop_wrapped_duplicates(d, self.width, self.pad)
         if refiner is not None:
             d = refiner(d, polygons)
+        if verifier is not None:
+            d = verifier(d)
         sx, sy = self.scale_xy
         if sx != 1.0 or sy != 1.0:
             d = Detections(d.boxes / [sx, sy, sx, sy], d.scores, d.classes, [p / [sx, sy] for p in d.polygons])
@@ -401,7 +408,7 @@ def map_tile_detections(
 def predict_map(
     det: OnnxDetector, img: np.ndarray, px_per_mm: float | None = None, *, conf: float | None = None,
     iou: float = 0.7, merge_iou: float = 0.5, full_turn: bool = False, max_det: int = 3000,
-    refine: bool = True,
+    refine: bool = True, verify: bool = True,
 ) -> Detections:
     """Detect damage on an unwrapped surface map; boxes and polygons in the map's pixels.
 
@@ -413,8 +420,19 @@ def predict_map(
     and a defect across the seam comes out once, as one box whose ``x2`` may exceed the
     map width (it wraps) — a band round the whole turn gets ``x1 = 0, x2 = width``.
     ``refine``: re-measure each merged box on a tile centred on it (:class:`BoxRefiner`).
+    ``verify``: with a card that has a verifier, drop the boxes it judges not damage
+    (:mod:`lmdrepair.detect.verify`).
     """
     conf = det.conf if conf is None else float(conf)
     raw = map_tile_detections(det, img, px_per_mm, conf=conf * MEMBER_RATIO, iou=iou, full_turn=full_turn)
     refiner = BoxRefiner(det, raw.image, iou=iou) if refine else None
-    return raw.merged(conf, merge_iou, max_det, refiner=refiner)
+    return raw.merged(conf, merge_iou, max_det, refiner=refiner, verifier=verify_pass(det, raw) if verify else None)
+
+
+def verify_pass(det: OnnxDetector, raw: TileDetections) -> "VerifyPass | None":
+    """The card's verifier bound to ``raw``'s working image (at the model's scale), or None without one."""
+    if getattr(det, "verifier", None) is None or raw.image is None:
+        return None
+    from lmdrepair.detect.verify import VerifyPass
+
+    return VerifyPass(det.verifier, raw.image, det.px_per_mm)

@@ -28,6 +28,8 @@ def localize(
                                                "z0_mm, width_px, height_px); default: found beside the image."),
     model: str = typer.Option("wear", help="Shipped model name or .onnx path."),
     conf: Optional[float] = typer.Option(None, help="Score threshold (default: the model's operating threshold)."),
+    verify: bool = typer.Option(True, "--verify/--no-verify", help="Drop the boxes the model card's second-stage "
+                                "verifier judges not damage (stains, holes, keyways ...)."),
     max_arc_mm: Optional[float] = typer.Option(None, help="Repairable regions are at most this long along the arc, "
                                                "mm (default: half the circumference)."),
     max_axial_mm: Optional[float] = typer.Option(None, help="... and at most this long along the axis, mm."),
@@ -78,8 +80,9 @@ def localize(
     check_image_size(image)
     det = registry.load(model)
     img = read_image(image)
-    dets, defects = localize_map(img, smap, det, conf, max_arc_mm, max_axial_mm)
-    doc = defects_document(defects, smap, str(model), det.conf if conf is None else conf, str(image))
+    dets, defects = localize_map(img, smap, det, conf, max_arc_mm, max_axial_mm, verify=verify)
+    doc = defects_document(defects, smap, str(model), det.conf if conf is None else conf, str(image),
+                           verified=verify and det.verifier is not None)
     # the JSON and its annotated PNG are written together or not at all
     files = {out: json.dumps(doc, indent=1) + "\n", out_png: plots.annotate(img, dets, det.names)}
     tables_md = None

@@ -117,22 +117,24 @@ def localize_detections(dets: Detections, smap: SpatialMap, max_arc_mm: float | 
 
 
 def localize_map(image: np.ndarray, smap: SpatialMap, det: OnnxDetector, conf: float | None = None,
-                 max_arc_mm: float | None = None, max_axial_mm: float | None = None
+                 max_arc_mm: float | None = None, max_axial_mm: float | None = None, verify: bool = True,
                  ) -> tuple[Detections, list[LocalizedDefect]]:
-    """Run the damage model on a whole map (seam-aware when it covers a full turn) and localize."""
+    """Run the damage model on a whole map (seam-aware when it covers a full turn) and localize.
+    ``verify``: the card's second-stage verifier drops boxes it judges not damage."""
     from lmdrepair.detect.tiling import predict_map
 
     if image.shape[:2] != (smap.height_px, smap.width_px):
         raise ParameterError(f"map image is {image.shape[1]} x {image.shape[0]} px but the spatial map says "
                              f"{smap.width_px} x {smap.height_px}")
-    dets = predict_map(det, image, smap.px_per_mm, conf=conf, full_turn=smap.full_turn)
+    dets = predict_map(det, image, smap.px_per_mm, conf=conf, full_turn=smap.full_turn, verify=verify)
     return dets, localize_detections(dets, smap, max_arc_mm, max_axial_mm)
 
 
 def defects_document(defects: list[LocalizedDefect], smap: SpatialMap, model: str, conf: float,
-                     image: str) -> dict:
-    """The JSON document ``lmdrepair inspect localize`` writes."""
-    return {"image": image, "model": model, "conf": conf, "spatial_map": smap.to_json(),
+                     image: str, verified: bool = False) -> dict:
+    """The JSON document ``lmdrepair inspect localize`` writes (``verified``: the boxes passed the
+    model's second-stage verifier)."""
+    return {"image": image, "model": model, "conf": conf, "verified": bool(verified), "spatial_map": smap.to_json(),
             "frame": "part frame: z along the rotation axis, theta from +x toward +y (SPEC section 2)",
             "defects": [d.to_json() for d in defects]}
 

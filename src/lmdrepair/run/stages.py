@@ -338,7 +338,7 @@ def _localize(ctx: RunContext, stage: Path) -> dict:
     det = registry.load(loc.model)
     dets, defects = localize_map(img, smap, det, loc.conf, loc.max_arc_mm, loc.max_axial_mm)
     doc = defects_document(defects, smap, str(loc.model), det.conf if loc.conf is None else loc.conf,
-                           "map/map.png")
+                           "map/map.png", verified=det.verifier is not None)
     write_localization(stage / "defects.json", img, dets, defects, doc, det.names)
     summary = {"regions": len(defects), "repairable": sum(d.repairable and not d.full_circumference
                                                           for d in defects)}

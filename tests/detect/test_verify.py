@@ -1,0 +1,100 @@
+"""The second-stage box verifier: its inputs, its card entry, and what the shipped one does on maps."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from lmdrepair.detect import registry
+from lmdrepair.detect.onnx import Detections, OnnxDetector
+from lmdrepair.detect.verify import CROP_PX, BoxVerifier, VerifyPass, verifier_inputs
+from lmdrepair.errors import InputError
+
+WEAR = registry.MODELS_DIR / "wear.onnx"
+VERIFIER = registry.MODELS_DIR / "wear-verify.onnx"
+
+
+def test_inputs_stretch_the_box_with_its_surroundings_and_measure_it_in_mm():
+    img = np.full((120, 400, 3), 200, np.uint8)
+    img[40:60, 100:180] = 20  # a dark 80 x 20 px patch
+    crops, feats = verifier_inputs(img, np.array([[100, 40, 180, 60], [0, 0, 400, 10]]), px_per_mm=4.0)
+    assert crops.shape == (2, CROP_PX, CROP_PX, 3) and crops.dtype == np.uint8
+    # the patch fills the middle (a quarter of each side added as surroundings: 2/3 of the crop)
+    c = crops[0, :, :, 0]
+    assert c[CROP_PX // 2, CROP_PX // 2] == 20 and c[1, 1] == 200 and c[CROP_PX // 2, 2] == 200
+    np.testing.assert_allclose(feats[0], [np.log(20.0), np.log(5.0), np.log(4.0), 0.0], rtol=1e-6)
+    assert feats[1, 3] == 1.0  # spans the map's width: a band round the turn
+
+
+def test_inputs_of_boxes_at_and_past_the_edge_and_degenerate_ones_are_finite():
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (50, 70, 3), dtype=np.uint8)
+    boxes = np.array([[0, 0, 3, 3], [65, 45, 70, 50], [-5, 10, 80, 20], [10, 10, 10, 10], [0, 0, 70, 50]], float)
+    crops, feats = verifier_inputs(img, boxes, 3.0)
+    assert crops.shape == (5, CROP_PX, CROP_PX, 3) and np.isfinite(feats).all()
+    assert crops[0].std() > 0  # mirrored surroundings, not a blank pad
+
+
+def test_a_bad_verifier_entry_names_the_card(tmp_path):
+    if not WEAR.is_file():
+        pytest.skip("wear.onnx not shipped")
+    shutil.copy(WEAR, tmp_path / "m.onnx")
+    card = json.loads(WEAR.with_suffix(".json").read_text())
+    for bad in ({"model": "v.onnx"}, {"model": "v.onnx", "min_prob": 1.5}, {"model": 3, "min_prob": 0.5}, "v.onnx"):
+        card["verifier"] = bad
+        (tmp_path / "m.json").write_text(json.dumps(card))
+        with pytest.raises(InputError, match="m.json: verifier must be"):
+            OnnxDetector(tmp_path / "m.onnx")
+    card["verifier"] = {"model": "missing.onnx", "min_prob": 0.5}
+    (tmp_path / "m.json").write_text(json.dumps(card))
+    with pytest.raises(InputError, match="missing.onnx: no such verifier"):
+        OnnxDetector(tmp_path / "m.onnx")
+
+
+def test_a_detector_is_not_a_verifier():
+    with pytest.raises(InputError, match="not a box verifier"):
+        BoxVerifier(registry.MODELS_DIR / "neu-det.onnx", 0.5)
+
+
+@pytest.mark.skipif(not VERIFIER.is_file(), reason="wear-verify.onnx not shipped")
+def test_the_pass_caches_per_box_and_drops_below_min_prob():
+    v = BoxVerifier(VERIFIER, 0.5, threads=1)
+    rng = np.random.default_rng(1)
+    img = rng.integers(90, 160, (200, 300, 3), dtype=np.uint8)
+    boxes = np.array([[20, 20, 60, 50], [100, 80, 200, 120], [10, 150, 290, 190]], float)
+    pas = VerifyPass(v, img, 3.0)
+    p = pas.probabilities(boxes)
+    assert p.shape == (3,) and ((p >= 0) & (p <= 1)).all()
+    np.testing.assert_array_equal(pas.probabilities(boxes[::-1]), p[::-1])  # from the cache, same values
+    v.min_prob = float(np.median(p)) + 1e-9
+    kept = pas(Detections(boxes, np.full(3, 0.9), np.zeros(3, np.int64), []))
+    np.testing.assert_array_equal(kept.boxes, boxes[p >= v.min_prob])
+
+
+@pytest.mark.skipif(not VERIFIER.is_file(), reason="wear-verify.onnx not shipped")
+def test_shipped_verifier_drops_sound_geometry_and_keeps_the_damage(tmp_path):
+    """Seeded maps full of holes, keyways and turning bands (validation seeds of the hard sets), sound and
+    damaged: with the verifier fewer false positives, the same damage found."""
+    from lmdrepair.detect.mapval import validate_maps
+    from lmdrepair.sim.mapset import write_map_set
+
+    det = registry.load("wear", threads=2)
+    assert det.verifier is not None
+    hard = "hole:2,keyway:1,turning_band:2,shoulder:1"
+    write_map_set(tmp_path / "sound", 3, seed=230000, nuisances=hard, damage=False)
+    write_map_set(tmp_path / "damaged", 2, seed=240000, nuisances=hard)
+    at = {}
+    for verify in (True, False):
+        for kind in ("sound", "damaged"):
+            m = validate_maps(det, tmp_path / kind, verify=verify)
+            assert m["verified"] is verify
+            at[kind, verify] = min(m["threshold_sweep"], key=lambda r: abs(r["conf"] - m["conf"]))
+    fp = {v: at["sound", v]["false_positives"] + at["damaged", v]["false_positives"] for v in (True, False)}
+    assert fp[True] < fp[False]
+    assert at["damaged", True]["missed"] == at["damaged", False]["missed"]
+
+
+
+def test_the_verifier_file_is_part_of_its_card_not_a_model_of_its_own():
+    assert "wear" in registry.available() and not any(n.endswith("-verify") for n in registry.available())
