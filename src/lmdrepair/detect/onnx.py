@@ -209,6 +209,24 @@ def masks_from_protos(
 # ---------------------------------------------------------------- the detector
 
 
+def cpu_session(path: Path, threads: int, what: str = "model"):
+    """An onnxruntime CPU session of ``path`` on ``threads`` intra-op threads; a missing or
+    unloadable file raises :class:`InputError` naming it (``what``: the kind of model, for the message)."""
+    import onnxruntime as ort
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such {what} file")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    try:
+        return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types
+        msg = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+        raise InputError(f"{path}: not a loadable ONNX model ({msg})") from None
+
+
 class OnnxDetector:
     """A YOLO detector/segmenter exported to ONNX, run with onnxruntime on the CPU.
 
@@ -219,21 +237,9 @@ class OnnxDetector:
 
     def __init__(self, path: str | Path, names: list[str] | None = None, imgsz: int | None = None,
                  task: str | None = None, threads: int | None = None):
-        import onnxruntime as ort
-
         self.path = Path(path)
-        if not self.path.is_file():
-            raise InputError(f"{self.path}: no such model file")
-        opts = ort.SessionOptions()
         n = threads or int(os.environ.get("LMD_THREADS", "0")) or 2
-        opts.intra_op_num_threads = n
-        opts.inter_op_num_threads = 1
-        opts.log_severity_level = 3
-        try:
-            self.session = ort.InferenceSession(str(self.path), sess_options=opts, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own exception types
-            msg = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
-            raise InputError(f"{self.path}: not a loadable ONNX model ({msg})") from None
+        self.session = cpu_session(self.path, n)
         meta = self._metadata()
         inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
         if len(inputs) != 1 or len(inputs[0].shape) != 4 or len(outputs) not in (1, 2):

@@ -21,13 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from lmdrepair.detect.onnx import Detections
+from lmdrepair.detect.onnx import Detections, cpu_session
 from lmdrepair.errors import InputError
 
 CROP_PX = 64  # side of the square crop the classifier sees
 CONTEXT_FRACTION = 0.25  # surroundings added on each side, as a fraction of the box side...
 CONTEXT_MIN_PX = 6  # ...and at least this many working-image pixels
-N_FEATURES = 4
 
 
 def verifier_inputs(image: np.ndarray, boxes: np.ndarray, px_per_mm: float) -> tuple[np.ndarray, np.ndarray]:
@@ -53,7 +52,7 @@ def verifier_inputs(image: np.ndarray, boxes: np.ndarray, px_per_mm: float) -> t
     x1 = np.ceil(boxes[:, 2] + mx).astype(np.int64)
     y0 = np.floor(boxes[:, 1] - my).astype(np.int64)
     y1 = np.ceil(boxes[:, 3] + my).astype(np.int64)
-    for i in range(len(boxes)):
+    for i in range(len(boxes)):  # a map's merged boxes: tens at most
         # reflect padding covers a window reaching past the image (a box at the map's edge)
         pl, pr = max(0, -x0[i]), max(0, x1[i] - W)
         pt, pb = max(0, -y0[i]), max(0, y1[i] - H)
@@ -86,20 +85,9 @@ class BoxVerifier:
     """
 
     def __init__(self, path: str | Path, min_prob: float, threads: int | None = None):
-        import onnxruntime as ort
-
         self.path = Path(path)
-        if not self.path.is_file():
-            raise InputError(f"{self.path}: no such verifier model file")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads or int(os.environ.get("LMD_THREADS", "0")) or 2
-        opts.inter_op_num_threads = 1
-        opts.log_severity_level = 3
-        try:
-            self.session = ort.InferenceSession(str(self.path), sess_options=opts, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own exception types
-            msg = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
-            raise InputError(f"{self.path}: not a loadable ONNX model ({msg})") from None
+        self.session = cpu_session(self.path, threads or int(os.environ.get("LMD_THREADS", "0")) or 2,
+                                   "verifier model")
         names = [i.name for i in self.session.get_inputs()]
         if names != ["crops", "features"]:
             raise InputError(f"{self.path}: not a box verifier (inputs {names}, expected crops, features)")
