@@ -64,3 +64,17 @@ def test_localize_writes_tables_with_truth(tmp_path, capsys):
     assert wear["delta_mm"] is not None and wear["delta_mm"] < 3.0
     assert "| 0 wear |" in (tmp_path / "loc" / "defects_tables.md").read_text()
     assert "δ (mm)" in capsys.readouterr().out
+
+
+def test_localize_records_the_verifier_and_no_verify_keeps_every_box(tmp_path):
+    m = tmp_path / "m"
+    assert main(["sim", "surface-map", "--part", "small", "--px-per-mm", "3", "--seed", "3", "--out", str(m)]) == 0
+    docs = {}
+    for flag in ("--verify", "--no-verify"):
+        out = tmp_path / flag.strip("-") / "defects.json"
+        assert main(["inspect", "localize", str(m / "map.png"), "--spatial-map", str(m / "annotations.json"),
+                     "--out", str(out), flag]) == 0
+        docs[flag] = json.loads(out.read_text())
+    assert docs["--verify"]["verified"] is True and docs["--no-verify"]["verified"] is False
+    kept = {tuple(d["box_px"]) for d in docs["--verify"]["defects"]}
+    assert kept <= {tuple(d["box_px"]) for d in docs["--no-verify"]["defects"]} and kept

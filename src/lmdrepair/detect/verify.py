@@ -80,8 +80,8 @@ class BoxVerifier:
     """The card's verifier model (onnxruntime, CPU): probability that a box is damage.
 
     ``path``: the ONNX file (inputs ``crops`` (N, 3, S, S) float32 and ``features`` (N, 4)
-    float32, output (N, 1) probability); ``min_prob``: boxes below it are dropped by
-    :meth:`keep`.
+    float32, output (N, 1) probability); ``min_prob``: boxes below it are dropped
+    (:class:`VerifyPass`).
     """
 
     def __init__(self, path: str | Path, min_prob: float, threads: int | None = None):
