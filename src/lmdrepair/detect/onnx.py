@@ -209,15 +209,20 @@ def masks_from_protos(
 # ---------------------------------------------------------------- the detector
 
 
-def cpu_session(path: Path, threads: int, what: str = "model"):
-    """An onnxruntime CPU session of ``path`` on ``threads`` intra-op threads; a missing or
-    unloadable file raises :class:`InputError` naming it (``what``: the kind of model, for the message)."""
+def default_threads(threads: int | None = None) -> int:
+    """Intra-op threads: ``threads``, else ``LMD_THREADS``, else 2."""
+    return threads or int(os.environ.get("LMD_THREADS", "0")) or 2
+
+
+def cpu_session(path: Path, threads: int | None = None, what: str = "model"):
+    """An onnxruntime CPU session of ``path`` on :func:`default_threads` intra-op threads; a missing
+    or unloadable file raises :class:`InputError` naming it (``what``: the kind of model, for the message)."""
     import onnxruntime as ort
 
     if not path.is_file():
         raise InputError(f"{path}: no such {what} file")
     opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
+    opts.intra_op_num_threads = default_threads(threads)
     opts.inter_op_num_threads = 1
     opts.log_severity_level = 3
     try:
@@ -238,7 +243,7 @@ class OnnxDetector:
     def __init__(self, path: str | Path, names: list[str] | None = None, imgsz: int | None = None,
                  task: str | None = None, threads: int | None = None):
         self.path = Path(path)
-        n = threads or int(os.environ.get("LMD_THREADS", "0")) or 2
+        n = default_threads(threads)
         self.session = cpu_session(self.path, n)
         meta = self._metadata()
         inputs, outputs = self.session.get_inputs(), self.session.get_outputs()

@@ -16,7 +16,6 @@ contract: harvest, training and inference all call :func:`verifier_inputs`.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -86,8 +85,7 @@ class BoxVerifier:
 
     def __init__(self, path: str | Path, min_prob: float, threads: int | None = None):
         self.path = Path(path)
-        self.session = cpu_session(self.path, threads or int(os.environ.get("LMD_THREADS", "0")) or 2,
-                                   "verifier model")
+        self.session = cpu_session(self.path, threads, "verifier model")
         names = [i.name for i in self.session.get_inputs()]
         if names != ["crops", "features"]:
             raise InputError(f"{self.path}: not a box verifier (inputs {names}, expected crops, features)")
