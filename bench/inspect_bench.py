@@ -151,7 +151,7 @@ def run_case(name: str, full_frames: bool, keep: Path | None, det) -> dict:
     t_stitch = time.perf_counter() - t0
     n_frames = sum(c["frames"] for c in st.report["cycles"])
     t0 = time.perf_counter()
-    dets, defects = localize_map(st.image, st.spatial_map, det)
+    pred, defects = localize_map(st.image, st.spatial_map, det)
     t_loc = time.perf_counter() - t0
     best, err = nearest_defect(defects, true_xyz)
     # the region the defect's look darkens (what a camera can see), against the cavity's centre
@@ -159,7 +159,7 @@ def run_case(name: str, full_frames: bool, keep: Path | None, det) -> dict:
     vis_xyz = rtz_to_xyz(vis["centre_rtz"])[0] if vis else None
     vis_err = float(np.linalg.norm(best.centre_xyz - vis_xyz)) if vis and best is not None else math.inf
     write_stitch(base / "stitched", st, {"run": str(run_dir)})
-    doc = defects_document(defects, st.spatial_map, "wear", det.conf, str(base / "stitched" / "map.png"))
+    doc = defects_document(defects, st.spatial_map, "wear", det.conf, str(base / "stitched" / "map.png"), pred=pred)
     (base / "defects.json").write_text(json.dumps(doc, indent=1) + "\n")
     # ---- the direct (orthographic) map at the same resolution, and the stitched map's offset against it
     direct = render_surface_map(part, st.spatial_map.px_per_mm, vary=False)

@@ -95,6 +95,36 @@ def test_shipped_verifier_drops_sound_geometry_and_keeps_the_damage(tmp_path):
     assert at["damaged", True]["missed"] == at["damaged", False]["missed"]
 
 
+@pytest.mark.skipif(not VERIFIER.is_file(), reason="wear-verify.onnx not shipped")
+def test_the_split_prediction_keeps_apart_what_the_verifier_dropped(tmp_path):
+    """kept + rejected = the unverified boxes; the rejected ones score below min_prob and are drawn grey."""
+    import cv2
+
+    from lmdrepair.detect.imageio import read_image
+    from lmdrepair.detect.plots import REJECTED_BGR, annotate
+    from lmdrepair.detect.tiling import predict_map, predict_map_split
+    from lmdrepair.sim.mapset import write_map_set
+
+    det = registry.load("wear", threads=2)
+    write_map_set(tmp_path / "s", 1, seed=240000, nuisances="hole:2,keyway:1,turning_band:2,shoulder:1")
+    img = read_image(tmp_path / "s" / "images" / "map_240000.png")
+    plain = predict_map(det, img, 3.0, verify=False)
+    assert len(plain) >= 2
+    det.verifier.min_prob = 1.5  # nothing passes: every box comes back rejected, with its probability
+    prob = np.sort(predict_map_split(det, img, 3.0).rejected_prob)
+    det.verifier.min_prob = float(prob[len(prob) // 2 - 1] + prob[len(prob) // 2]) / 2  # half of them pass
+    pred = predict_map_split(det, img, 3.0)
+    assert pred.verified and len(pred.kept) >= 1 and len(pred.rejected) >= 1
+    assert (pred.rejected_prob < det.verifier.min_prob).all()
+    both = sorted(map(tuple, np.concatenate([pred.kept.boxes, pred.rejected.boxes]).round(3)))
+    assert both == sorted(map(tuple, plain.boxes.round(3)))
+    np.testing.assert_array_equal(predict_map(det, img, 3.0).boxes, pred.kept.boxes)
+    png = cv2.imdecode(np.frombuffer(annotate(img, pred.kept, det.names, rejected=pred.rejected), np.uint8), 1)
+    x1, y1 = (int(round(v)) for v in pred.rejected.boxes[0, :2])
+    assert tuple(int(v) for v in png[y1, min(x1 + 2, png.shape[1] - 1)]) == REJECTED_BGR
+    off = predict_map_split(det, img, 3.0, verify=False)
+    assert not off.verified and len(off.rejected) == 0 and len(off.kept) == len(plain)
+
 
 def test_the_verifier_file_is_part_of_its_card_not_a_model_of_its_own():
     assert "wear" in registry.available() and not any(n.endswith("-verify") for n in registry.available())

@@ -77,4 +77,8 @@ def test_localize_records_the_verifier_and_no_verify_keeps_every_box(tmp_path):
         docs[flag] = json.loads(out.read_text())
     assert docs["--verify"]["verified"] is True and docs["--no-verify"]["verified"] is False
     kept = {tuple(d["box_px"]) for d in docs["--verify"]["defects"]}
-    assert kept <= {tuple(d["box_px"]) for d in docs["--no-verify"]["defects"]} and kept
+    rejected = {tuple(r["box_px"]) for r in docs["--verify"]["rejected_by_verifier"]}
+    # every box is either kept or listed as rejected, never both; without the verifier none is rejected
+    assert kept | rejected == {tuple(d["box_px"]) for d in docs["--no-verify"]["defects"]} and kept
+    assert not kept & rejected and docs["--no-verify"]["rejected_by_verifier"] == []
+    assert all(r["damage_prob"] < 0.5 and 0 <= r["theta_min_deg"] <= 360 for r in docs["--verify"]["rejected_by_verifier"])

@@ -11,7 +11,9 @@ from hypothesis import strategies as st
 
 from lmdrepair.cli import main
 from lmdrepair.errors import ParameterError
-from lmdrepair.sim.mapset import map_instances, random_part, render_random_map, seam_theta_deg, write_map_set
+from lmdrepair.sim.mapset import (
+    map_instances, parse_kind_weights, random_part, render_random_map, seam_theta_deg, write_map_set,
+)
 from lmdrepair.sim.workpiece import Workpiece
 
 
@@ -99,3 +101,30 @@ def test_cli_map_set(tmp_path, capsys):
     assert main(["sim", "map-set", "-o", str(tmp_path / "m"), "--count", "2", "--seed", "1"]) == 0
     assert "2 maps" in capsys.readouterr().out
     assert len(list((tmp_path / "m" / "images").glob("*.png"))) == 2
+
+
+def test_kind_weights_draw_only_the_kinds_asked_and_default_is_unchanged():
+    assert random_part(7, kind_weights={"wear": 0.4, "groove": 0.25, "pits": 0.2, "ring": 0.15}) == random_part(7)
+    drawn = {d.kind for s in range(40) for d in random_part(s, kind_weights={"pits": 1.0}).defects}
+    assert drawn == {"pits"}
+    mixed = [d.kind for s in range(60) for d in random_part(s, kind_weights=parse_kind_weights("ring:3,wear")).defects]
+    assert set(mixed) == {"ring", "wear"} and mixed.count("ring") > mixed.count("wear")
+    with pytest.raises(ParameterError, match="kind_weights"):
+        random_part(1, kind_weights={"pits": float("nan")})
+
+
+@pytest.mark.parametrize("text, msg", [("bogus", "unknown defect kind"), ("pits:x", "must be a number"),
+                                       ("pits:-1", ">= 0"), ("pits:inf", "finite"), ("pits:0", "positive weight"),
+                                       (",", "positive weight")])
+def test_bad_kinds_are_refused_naming_the_option(text, msg):
+    with pytest.raises(ParameterError, match=f"--kinds.*{msg}"):
+        parse_kind_weights(text)
+
+
+def test_cli_map_set_kinds(tmp_path, capsys):
+    assert main(["sim", "map-set", "-o", str(tmp_path / "m"), "--count", "3", "--seed", "2", "--kinds", "pits"]) == 0
+    out = capsys.readouterr().out
+    assert "3 maps" in out and "(pits " in out and "wear" not in out
+    assert main(["sim", "map-set", "-o", str(tmp_path / "n"), "--count", "3", "--kinds", "rust:2"]) == 2
+    assert "--kinds: unknown defect kind 'rust'" in capsys.readouterr().err
+    assert not (tmp_path / "n").exists()

@@ -12,12 +12,21 @@ PALETTE = np.array([[56, 56, 255], [151, 157, 255], [31, 112, 255], [29, 178, 25
                     [10, 249, 72], [23, 204, 146], [134, 219, 61], [52, 147, 26], [187, 212, 0]], np.uint8)
 
 
-def annotate(img: np.ndarray, dets: Detections, names: list[str]) -> bytes:
-    """Draw boxes, polygons and ``class score`` labels on a copy of (H, W, 3) uint8 BGR → PNG bytes."""
+REJECTED_BGR = (150, 150, 150)
+
+
+def annotate(img: np.ndarray, dets: Detections, names: list[str], rejected: Detections | None = None) -> bytes:
+    """Draw boxes, polygons and ``class score`` labels on a copy of (H, W, 3) uint8 BGR → PNG bytes.
+    ``rejected``: boxes a second stage dropped, drawn first in thin grey and labelled ``not damage``."""
     import cv2
 
     out = img.copy()
     thick = max(1, round(max(img.shape[:2]) / 600))
+    for i in range(len(rejected) if rejected is not None else 0):
+        x1, y1, x2, y2 = (int(round(v)) for v in rejected.boxes[i])
+        cv2.rectangle(out, (x1, y1), (x2, y2), REJECTED_BGR, 1)
+        cv2.putText(out, f"not damage {rejected.scores[i]:.2f}", (x1, min(y2 + 11, out.shape[0] - 2)),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.3 * thick, REJECTED_BGR, 1, cv2.LINE_AA)
     for i in range(len(dets)):
         col = tuple(int(v) for v in PALETTE[int(dets.classes[i]) % len(PALETTE)])
         x1, y1, x2, y2 = (int(round(v)) for v in dets.boxes[i])

@@ -152,6 +152,12 @@ class TileDetections:
         (:class:`BoxRefiner`, built on this pass's ``image``); ``verifier`` then drops the boxes its
         second-stage check judges not damage (:class:`lmdrepair.detect.verify.VerifyPass`).
         """
+        return self.merged_split(conf, merge_iou, max_det, polygons, member_ratio, refiner, verifier).kept
+
+    def merged_split(self, conf: float = 0.0, merge_iou: float = 0.5, max_det: int = 3000,
+                     polygons: bool = True, member_ratio: float = MEMBER_RATIO,
+                     refiner: "BoxRefiner | None" = None, verifier: "VerifyPass | None" = None) -> "MapPrediction":
+        """:meth:`merged`, also returning the merged boxes the verifier dropped (:class:`MapPrediction`)."""
         keep = np.nonzero(self.dets.scores >= conf * member_ratio)[0]
         d = self.dets.take(keep)
         if not polygons:
@@ -165,12 +171,33 @@ class TileDetections:
             d = _drop_wrapped_duplicates(d, self.width, self.pad)
         if refiner is not None:
             d = refiner(d, polygons)
-        if verifier is not None:
-            d = verifier(d)
+        prob = np.zeros(0)
+        passed = np.ones(len(d), bool)
+        if verifier is not None and len(d):
+            prob = verifier.probabilities(d.boxes)
+            passed = prob >= verifier.verifier.min_prob
+        kept, rejected = d.take(np.nonzero(passed)[0]), d.take(np.nonzero(~passed)[0])
         sx, sy = self.scale_xy
         if sx != 1.0 or sy != 1.0:
-            d = Detections(d.boxes / [sx, sy, sx, sy], d.scores, d.classes, [p / [sx, sy] for p in d.polygons])
-        return d.take(np.arange(min(len(d), max_det)))
+            kept, rejected = (Detections(e.boxes / [sx, sy, sx, sy], e.scores, e.classes,
+                                         [p / [sx, sy] for p in e.polygons]) for e in (kept, rejected))
+        return MapPrediction(kept.take(np.arange(min(len(kept), max_det))), rejected,
+                             prob[~passed] if len(prob) else np.zeros(0), verifier is not None)
+
+
+@dataclass
+class MapPrediction:
+    """What :func:`predict_map_split` found on a map (image px, detector scores).
+
+    ``kept``: the detections reported; ``rejected``: merged boxes that reached the score
+    threshold but that the second-stage verifier judged not damage, ``rejected_prob`` (R,)
+    their damage probability (below the card's ``min_prob``); ``verified``: a verifier ran.
+    """
+
+    kept: Detections
+    rejected: Detections
+    rejected_prob: np.ndarray
+    verified: bool = False
 
 
 REFINE_MARGIN_PX = 16  # a box is re-measured when it fits a tile with this much context on each side
@@ -423,10 +450,22 @@ def predict_map(
     ``verify``: with a card that has a verifier, drop the boxes it judges not damage
     (:mod:`lmdrepair.detect.verify`).
     """
+    return predict_map_split(det, img, px_per_mm, conf=conf, iou=iou, merge_iou=merge_iou, full_turn=full_turn,
+                             max_det=max_det, refine=refine, verify=verify).kept
+
+
+def predict_map_split(
+    det: OnnxDetector, img: np.ndarray, px_per_mm: float | None = None, *, conf: float | None = None,
+    iou: float = 0.7, merge_iou: float = 0.5, full_turn: bool = False, max_det: int = 3000,
+    refine: bool = True, verify: bool = True,
+) -> MapPrediction:
+    """:func:`predict_map` with the boxes the verifier dropped beside the ones it kept
+    (:class:`MapPrediction`), so that a reviewer can see what the second stage took out."""
     conf = det.conf if conf is None else float(conf)
     raw = map_tile_detections(det, img, px_per_mm, conf=conf * MEMBER_RATIO, iou=iou, full_turn=full_turn)
     refiner = BoxRefiner(det, raw.image, iou=iou) if refine else None
-    return raw.merged(conf, merge_iou, max_det, refiner=refiner, verifier=verify_pass(det, raw) if verify else None)
+    return raw.merged_split(conf, merge_iou, max_det, refiner=refiner,
+                            verifier=verify_pass(det, raw) if verify else None)
 
 
 def verify_pass(det: OnnxDetector, raw: TileDetections) -> "VerifyPass | None":

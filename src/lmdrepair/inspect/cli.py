@@ -44,7 +44,7 @@ def localize(
     from lmdrepair.detect import plots, registry
     from lmdrepair.detect.imageio import check_image_size, read_image
     from lmdrepair.errors import InputError, OutputError, ParameterError
-    from lmdrepair.inspect.localize import defects_document, localize_map
+    from lmdrepair.inspect.localize import annotated_map, defects_document, localize_map
     from lmdrepair.inspect.spatial_map import read_spatial_map
     from lmdrepair.io.atomic import atomic_write_files, check_output_file, note_input
     from lmdrepair.io.limits import max_coord_mm
@@ -80,11 +80,10 @@ def localize(
     check_image_size(image)
     det = registry.load(model)
     img = read_image(image)
-    dets, defects = localize_map(img, smap, det, conf, max_arc_mm, max_axial_mm, verify=verify)
-    doc = defects_document(defects, smap, str(model), det.conf if conf is None else conf, str(image),
-                           verified=verify and det.verifier is not None)
+    pred, defects = localize_map(img, smap, det, conf, max_arc_mm, max_axial_mm, verify=verify)
+    doc = defects_document(defects, smap, str(model), det.conf if conf is None else conf, str(image), pred=pred)
     # the JSON and its annotated PNG are written together or not at all
-    files = {out: json.dumps(doc, indent=1) + "\n", out_png: plots.annotate(img, dets, det.names)}
+    files = {out: json.dumps(doc, indent=1) + "\n", out_png: annotated_map(img, pred, det.names)}
     tables_md = None
     if truth is not None:  # thesis Tables 3.5-3.7 beside the defects JSON (issue 10)
         from lmdrepair.inspect.tables import localization_tables, read_truth_points, tables_text
@@ -105,6 +104,9 @@ def localize(
                    f"{'repairable' if d.repairable else 'NOT repairable: ' + d.reason}")
     if tables_md is not None:
         typer.echo(tables_md, nl=False)
+    if doc["rejected_by_verifier"]:
+        typer.echo(f"the verifier judged {len(doc['rejected_by_verifier'])} more candidate box(es) not damage "
+                   f"(grey in {out_png.name}, listed under rejected_by_verifier)")
     typer.echo(f"wrote {out}: {len(defects)} defect(s)")
 
 

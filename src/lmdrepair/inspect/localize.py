@@ -16,12 +16,16 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lmdrepair.detect.onnx import Detections, OnnxDetector
 from lmdrepair.errors import ParameterError
 from lmdrepair.inspect.spatial_map import SpatialMap
+
+if TYPE_CHECKING:
+    from lmdrepair.detect.tiling import MapPrediction
 
 
 @dataclass
@@ -118,32 +122,53 @@ def localize_detections(dets: Detections, smap: SpatialMap, max_arc_mm: float | 
 
 def localize_map(image: np.ndarray, smap: SpatialMap, det: OnnxDetector, conf: float | None = None,
                  max_arc_mm: float | None = None, max_axial_mm: float | None = None, verify: bool = True,
-                 ) -> tuple[Detections, list[LocalizedDefect]]:
+                 ) -> tuple[MapPrediction, list[LocalizedDefect]]:
     """Run the damage model on a whole map (seam-aware when it covers a full turn) and localize.
-    ``verify``: the card's second-stage verifier drops boxes it judges not damage."""
-    from lmdrepair.detect.tiling import predict_map
+    ``verify``: the card's second-stage verifier drops boxes it judges not damage; the
+    returned :class:`~lmdrepair.detect.tiling.MapPrediction` keeps them apart (``rejected``),
+    the localized defects are those of its ``kept`` detections."""
+    from lmdrepair.detect.tiling import predict_map_split
 
     if image.shape[:2] != (smap.height_px, smap.width_px):
         raise ParameterError(f"map image is {image.shape[1]} x {image.shape[0]} px but the spatial map says "
                              f"{smap.width_px} x {smap.height_px}")
-    dets = predict_map(det, image, smap.px_per_mm, conf=conf, full_turn=smap.full_turn, verify=verify)
-    return dets, localize_detections(dets, smap, max_arc_mm, max_axial_mm)
+    pred = predict_map_split(det, image, smap.px_per_mm, conf=conf, full_turn=smap.full_turn, verify=verify)
+    return pred, localize_detections(pred.kept, smap, max_arc_mm, max_axial_mm)
+
+
+def rejected_candidates(pred: MapPrediction, smap: SpatialMap) -> list[dict]:
+    """JSON rows of the boxes the verifier dropped: detector score, damage probability, box (px) and
+    its extent on the part (θ deg, z mm), so that a reviewer can see them and add one back."""
+    rows = []
+    for d, p in zip(localize_detections(pred.rejected, smap), pred.rejected_prob):
+        j = d.to_json()
+        rows.append({"score": j["score"], "damage_prob": round(float(p), 4), "box_px": j["box_px"],
+                     **{k: j[k] for k in ("theta_min_deg", "theta_max_deg", "z_min_mm", "z_max_mm", "centre_rtz")}})
+    return rows
 
 
 def defects_document(defects: list[LocalizedDefect], smap: SpatialMap, model: str, conf: float,
-                     image: str, verified: bool = False) -> dict:
-    """The JSON document ``lmdrepair inspect localize`` writes (``verified``: the boxes passed the
-    model's second-stage verifier)."""
-    return {"image": image, "model": model, "conf": conf, "verified": bool(verified), "spatial_map": smap.to_json(),
+                     image: str, pred: MapPrediction | None = None) -> dict:
+    """The JSON document ``lmdrepair inspect localize`` writes. With ``pred`` (:func:`localize_map`'s
+    prediction): ``verified`` says the boxes passed the model's second-stage verifier and
+    ``rejected_by_verifier`` lists those it dropped (:func:`rejected_candidates`), not used further."""
+    verified = pred is not None and pred.verified
+    return {"image": image, "model": model, "conf": conf, "verified": verified, "spatial_map": smap.to_json(),
             "frame": "part frame: z along the rotation axis, theta from +x toward +y (SPEC section 2)",
-            "defects": [d.to_json() for d in defects]}
+            "defects": [d.to_json() for d in defects],
+            "rejected_by_verifier": rejected_candidates(pred, smap) if verified else []}
 
 
-def write_localization(out: Path, image: np.ndarray, dets: Detections, defects: list[LocalizedDefect],
-                       doc: dict, names: list[str]) -> None:
-    """``out`` (JSON) and ``out`` with ``.png`` (annotated map), written atomically."""
+def annotated_map(image: np.ndarray, pred: MapPrediction, names: list[str]) -> bytes:
+    """The map with the kept detections drawn and the verifier's rejected boxes in thin grey (PNG)."""
     from lmdrepair.detect import plots
+
+    return plots.annotate(image, pred.kept, names, rejected=pred.rejected)
+
+
+def write_localization(out: Path, image: np.ndarray, pred: MapPrediction, doc: dict, names: list[str]) -> None:
+    """``out`` (JSON) and ``out`` with ``.png`` (annotated map, :func:`annotated_map`), written atomically."""
     from lmdrepair.io.atomic import atomic_write_bytes, atomic_write_text
 
     atomic_write_text(out, json.dumps(doc, indent=1) + "\n")
-    atomic_write_bytes(out.with_suffix(".png"), plots.annotate(image, dets, names))
+    atomic_write_bytes(out.with_suffix(".png"), annotated_map(image, pred, names))

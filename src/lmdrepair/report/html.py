@@ -93,7 +93,8 @@ def _stage_note(stages: list[dict], name: str) -> str | None:
 
 # ------------------------------------------------------------------ figures
 def _map_figure(out: Path) -> bytes | None:
-    """The map with the detections (green), the operator's accepted (blue), rejected (red), added (orange)."""
+    """The map with the detections (green), the verifier's rejected candidates (thin grey), the operator's
+    accepted (blue), rejected (red), added (orange)."""
     import cv2
 
     path = out / "map" / "map.png"
@@ -112,6 +113,8 @@ def _map_figure(out: Path) -> bytes | None:
                 cv2.rectangle(view, (max(xa, 0), y1), (xb, y2), col, th if not dash else 1, cv2.LINE_AA)
 
     loc = _load(out / "localize" / "defects.json") or {}
+    for r in loc.get("rejected_by_verifier", []):  # thin grey: what the second stage took out
+        box(r["box_px"], (150, 150, 150), dash=True)
     for d in loc.get("defects", []):
         box(d["box_px"], (60, 200, 60))
         cv2.putText(view, f"#{d['index']} {d['score']:.2f}", (int(d["box_px"][0] * scale), max(int(d["box_px"][1]
@@ -297,6 +300,13 @@ def _sec_localization(out: Path, stages: list[dict]) -> str:
                     "repairable" if d.get("repairable") else "not repairable: " + _e(d.get("reason", "")))
                  + "</h3>")
         body += _table(["point", "pixel domain (u, v)", "spatial domain (r, θ, z)"], rows)
+    rej = loc.get("rejected_by_verifier") or []
+    if rej:
+        body += ("<h3>Candidates the verifier judged not damage (thin grey on the map; not scanned or repaired)</h3>"
+                 + _table(["detector score", "damage probability", "θ min (deg)", "θ max (deg)", "z min (mm)",
+                           "z max (mm)"], [[r["score"], r["damage_prob"], r["theta_min_deg"], r["theta_max_deg"],
+                                           r["z_min_mm"], r["z_max_mm"]] for r in rej], 2)
+                 + "<p>An operator review (<code>lmdrepair review</code>) can draw any of them as a region.</p>")
     if tables.get("table_3_7"):
         body += ("<h3>Table 3.7: measured points and the nearest localized centre (eq. 3.12)</h3>"
                  + _table(["point", "measured (r, θ, z)", "localized (r, θ, z)", "δ (mm)", "r (%)"],

@@ -336,12 +336,13 @@ def _localize(ctx: RunContext, stage: Path) -> dict:
     smap = read_spatial_map(ctx.p("map", "spatial_map.json"))
     img = read_image(ctx.p("map", "map.png"))
     det = registry.load(loc.model)
-    dets, defects = localize_map(img, smap, det, loc.conf, loc.max_arc_mm, loc.max_axial_mm)
+    pred, defects = localize_map(img, smap, det, loc.conf, loc.max_arc_mm, loc.max_axial_mm)
     doc = defects_document(defects, smap, str(loc.model), det.conf if loc.conf is None else loc.conf,
-                           "map/map.png", verified=det.verifier is not None)
-    write_localization(stage / "defects.json", img, dets, defects, doc, det.names)
+                           "map/map.png", pred=pred)
+    write_localization(stage / "defects.json", img, pred, doc, det.names)
     summary = {"regions": len(defects), "repairable": sum(d.repairable and not d.full_circumference
-                                                          for d in defects)}
+                                                          for d in defects),
+               "rejected_by_verifier": len(doc["rejected_by_verifier"])}
     gt = ctx.p("map", "ground_truth.json")
     from lmdrepair.inspect.tables import localization_tables, read_truth_points
 

@@ -369,18 +369,23 @@ def map_set(
                                 "(empty masks), e.g. for false positives on nuisance maps"),
     textures: Optional[Path] = typer.Option(None, "--textures", help="NEU-DET folder: real rolled-in scale "
                                             "(nuisance) and crazing (inside damage only) textures"),
+    kinds: Optional[str] = typer.Option(
+        None, "--kinds", help="relative frequency of the defect kinds, kind[:w],... of wear groove pits ring "
+        "(e.g. pits:3,ring:2,wear,groove; default wear:0.4,groove:0.25,pits:0.2,ring:0.15)"),
 ) -> None:
     """Random damaged parts rendered as unwrapped maps with instance masks (detector training / test set)."""
     from lmdrepair.io.atomic import check_output_dir
     from lmdrepair.progress import progress_callback
-    from lmdrepair.sim.mapset import write_map_set
+    from lmdrepair.sim.mapset import parse_kind_weights, write_map_set
     from lmdrepair.sim.nuisance import NuisanceSpec
 
     _finite("--px-per-mm", px_per_mm, positive=True)
     spec = NuisanceSpec.parse(nuisances) if nuisances is not None else None
+    weights = parse_kind_weights(kinds) if kinds is not None else None
     check_output_dir(out)
     with progress_callback("rendering maps") as cb:
-        s = write_map_set(out, count, seed, px_per_mm, progress=cb, nuisances=spec, damage=damage, textures=textures)
+        s = write_map_set(out, count, seed, px_per_mm, progress=cb, nuisances=spec, damage=damage, textures=textures,
+                          kind_weights=weights)
     kinds = ", ".join(f"{k} {v}" for k, v in sorted(s["kinds"].items()))
     typer.echo(f"wrote {out}: {s['maps']} maps, {s['instances']} instances ({kinds})")
     if "nuisances" in s:

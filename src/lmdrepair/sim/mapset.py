@@ -83,16 +83,43 @@ def _overlaps(f, others, gap_mm: float) -> bool:
     return False
 
 
+def parse_kind_weights(text: str) -> dict[str, float]:
+    """``"pits:3,ring:2,wear"`` → relative weights of the defect kinds drawn (a kind left out is never
+    drawn; a kind without ``:w`` weighs 1). Raises :class:`ParameterError` naming ``--kinds``."""
+    weights: dict[str, float] = {}
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        name, _, w = item.partition(":")
+        name = name.strip()
+        if name not in KIND_WEIGHTS:
+            raise ParameterError(f"--kinds: unknown defect kind {name!r} (one of {', '.join(KIND_WEIGHTS)})")
+        try:
+            weights[name] = float(w) if w.strip() else 1.0
+        except ValueError:
+            raise ParameterError(f"--kinds: weight of {name} must be a number, got {w!r}") from None
+        if not (math.isfinite(weights[name]) and weights[name] >= 0):
+            raise ParameterError(f"--kinds: weight of {name} must be a finite number >= 0, got {w!r}")
+    if not weights or sum(weights.values()) <= 0:
+        raise ParameterError(f"--kinds: no defect kind with a positive weight in {text!r}")
+    return weights
+
+
 def random_part(seed: int, *, max_defects: int = 4, radius_mm: tuple[float, float] = (20.0, 80.0),
-                length_mm: tuple[float, float] = (60.0, 220.0)) -> PartConfig:
+                length_mm: tuple[float, float] = (60.0, 220.0),
+                kind_weights: dict[str, float] | None = None) -> PartConfig:
     """A random damaged part: radius and length drawn in the given ranges (mm), 1..``max_defects`` defects
-    that stay ≥ 3 mm apart and inside the part."""
+    that stay ≥ 3 mm apart and inside the part. ``kind_weights``: relative frequency of each defect kind
+    (default :data:`KIND_WEIGHTS`; the same seed then gives the same part as before the option existed)."""
     if max_defects < 1:
         raise ParameterError(f"max_defects must be >= 1, got {max_defects}")
     rng = np.random.default_rng([seed, 0x3A9])
     R = float(rng.uniform(*radius_mm))
     L = float(rng.uniform(*length_mm))
-    kinds, p = list(KIND_WEIGHTS), np.array(list(KIND_WEIGHTS.values()))
+    weights = KIND_WEIGHTS if kind_weights is None else {k: kind_weights.get(k, 0.0) for k in KIND_WEIGHTS}
+    kinds, p = list(weights), np.array(list(weights.values()), np.float64)
+    if not (np.all(np.isfinite(p)) and np.all(p >= 0) and p.sum() > 0):
+        raise ParameterError(f"kind_weights must be finite, >= 0 and not all 0, got {kind_weights}")
     want = int(rng.integers(1, max_defects + 1))
     defects, feats = [], []
     for _ in range(40 * want):
@@ -184,10 +211,12 @@ def map_instances(m: SurfaceMap, link_mm: float | None = None) -> tuple[np.ndarr
 
 
 def render_random_map(seed: int, px_per_mm: float = 3.0, rgb: bool | None = None,
-                      damage: bool = True) -> tuple[PartConfig, SurfaceMap]:
+                      damage: bool = True, kind_weights: dict[str, float] | None = None,
+                      ) -> tuple[PartConfig, SurfaceMap]:
     """Random part ``seed`` rendered with varied look at ``px_per_mm``; ``rgb=None`` draws grey or colour.
-    With ``damage=False`` the same part (radius, length, look) is rendered without its defects."""
-    cfg = random_part(seed)
+    With ``damage=False`` the same part (radius, length, look) is rendered without its defects.
+    ``kind_weights``: see :func:`random_part`."""
+    cfg = random_part(seed, kind_weights=kind_weights)
     if not damage:
         cfg = cfg.model_copy(update={"name": f"sound-{seed}", "defects": []})
     wp = Workpiece(cfg)
@@ -199,13 +228,15 @@ def render_random_map(seed: int, px_per_mm: float = 3.0, rgb: bool | None = None
 
 def write_map_set(out: str | Path, count: int, seed: int = 0, px_per_mm: float = 3.0,
                   progress: Callable[[int, int], None] | None = None, nuisances: "NuisanceSpec | str | None" = None,
-                  damage: bool = True, textures: str | Path | None = None) -> dict:
+                  damage: bool = True, textures: str | Path | None = None,
+                  kind_weights: dict[str, float] | None = None) -> dict:
     """Write ``count`` random maps (seeds ``seed .. seed+count-1``) in the mask layout under ``out``.
 
     ``nuisances`` (a :class:`~lmdrepair.sim.nuisance.NuisanceSpec` or its text, e.g. ``"6"`` or
     ``"stain:2,glare"``) paints stains, glare, seams, sound geometry ... labelled not damage (no mask
     pixel); each map's truth JSON lists them under ``"nuisances"``. ``damage=False`` renders each part
     without its defects (empty masks). ``textures``: a NEU-DET folder for the ``scale``/``crazing`` kinds.
+    ``kind_weights`` (e.g. ``{"pits": 3, "ring": 2}``): how often each defect kind is drawn (:func:`random_part`).
     Without nuisances and with damage the files are those of earlier versions, byte for byte.
     ``out`` is written atomically (staged, then renamed). Returns a summary dict.
     """
@@ -229,7 +260,7 @@ def write_map_set(out: str | Path, count: int, seed: int = 0, px_per_mm: float =
             (stage / sub).mkdir()
         for k in range(count):
             s = seed + k
-            cfg, m = render_random_map(s, px_per_mm, damage=damage)
+            cfg, m = render_random_map(s, px_per_mm, damage=damage, kind_weights=kind_weights)
             labels, defect_of = map_instances(m)
             stem = f"map_{s:06d}"
             records = None

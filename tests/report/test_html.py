@@ -1,0 +1,36 @@
+"""Report sections read from a run folder: the verifier's rejected candidates are shown, apart from the defects."""
+
+import json
+
+import cv2
+import numpy as np
+
+from lmdrepair.report import html
+
+
+def _run_folder(tmp_path, rejected):
+    (tmp_path / "localize").mkdir()
+    (tmp_path / "map").mkdir()
+    cv2.imwrite(str(tmp_path / "map" / "map.png"), np.full((100, 300, 3), 128, np.uint8))
+    defect = {"index": 0, "score": 0.8, "box_px": [10, 10, 60, 40], "arc_length_mm": 16.7, "axial_length_mm": 10.0,
+              "repairable": True, "full_circumference": False, "reason": "ok"}
+    doc = {"model": "wear", "conf": 0.22, "verified": True, "defects": [defect], "rejected_by_verifier": rejected,
+           "spatial_map": {"width_px": 300, "height_px": 100, "px_per_mm": 3.0, "radius_mm": 15.9}}
+    (tmp_path / "localize" / "defects.json").write_text(json.dumps(doc))
+    return tmp_path
+
+
+def test_rejected_candidates_are_listed_and_drawn_thin_grey(tmp_path):
+    rej = [{"score": 0.31, "damage_prob": 0.07, "box_px": [200, 50, 260, 80], "theta_min_deg": 240.0,
+            "theta_max_deg": 312.1, "z_min_mm": 16.7, "z_max_mm": 26.7, "centre_rtz": [15.9, 276.0, 21.7]}]
+    out = _run_folder(tmp_path, rej)
+    sec = html._sec_localization(out, [])
+    assert "judged not damage" in sec and "0.07" in sec and "312.1" in sec
+    view = cv2.imdecode(np.frombuffer(html._map_figure(out), np.uint8), cv2.IMREAD_COLOR)
+    # the rejected box's top edge in grey (anti-aliased: near 150 on the 128 background), the defect's in green
+    assert np.abs(view[50, 230].astype(int) - 150).max() <= 6
+    assert view[10, 30, 1] > 150 and view[10, 30, 0] < 100
+
+
+def test_no_rejected_section_without_rejections(tmp_path):
+    assert "judged not damage" not in html._sec_localization(_run_folder(tmp_path, []), [])
