@@ -35,7 +35,7 @@ compare)
   "$PY" "$REPO/tools/train/verify_choose.py" "$M-verify.onnx" verify/val-r6.npz verify/val608-r6.npz \
     --instances wear-val-maps=182 nuis-val/damaged=147 hard4-val/damaged=95 val608/damaged=68 | tee eval/r6-verify-choice.txt
   rm -rf "$C" && mkdir -p "$C"
-  cp exports/wear-r6.onnx "$C/wear.onnx" && cp "$M-verify.onnx" "$C/wear-verify.onnx" && cp "$M-verify.json" "$C/wear-verify.json"
+  cp exports/wear-r6.onnx "$C/wear.onnx" && cp "$M-verify.onnx" "$C/wear-verify.onnx"
   "$PY" - exports/wear-r6.json "$C/wear.json" eval/r6-verify-choice.txt "$M.json" <<'PY'
 import json, sys
 src, dst, choice, shipped = sys.argv[1:]
