@@ -117,3 +117,31 @@ def test_run_continues_from_the_edited_regions(run_copy, capsys):
     assert main(["run", "--cell", man["cell"], "--part", man["part"], "--out", str(run_copy), "--virtual",
                  "--from", "plan-tof", "--to", "plan-tof", "--quiet"]) == 2
     assert "saved for another localization" in _one_line_error(capsys)
+
+
+def _add_verifier_candidate(run, entry):
+    p = run / "localize" / "defects.json"
+    loc = json.loads(p.read_text())
+    loc["rejected_by_verifier"] = [entry] if isinstance(entry, dict) else entry
+    p.write_text(json.dumps(loc))
+    return len(loc["defects"])
+
+
+def test_the_verifiers_rejected_candidates_are_offered_and_can_be_accepted(run_copy):
+    n = _add_verifier_candidate(run_copy, {"score": 0.3, "damage_prob": 0.08, "box_px": [40.0, 30.0, 70.0, 50.0]})
+    regs = _regions(run_copy)
+    assert len(regs) == n + 1
+    cand = regs[-1]
+    assert cand["origin"] == "verifier" and cand["status"] == "rejected" and cand["detected_index"] is None
+    assert "0.08" in cand["note"]
+    cand["status"] = "accepted"
+    doc = json.loads(save_review(run_copy, {"regions": regs}).read_text())
+    got = [d for d in doc["localized"] if d["origin"] == "verifier"]
+    assert len(got) == 1 and got[0]["box_px"] == [40.0, 30.0, 70.0, 50.0]
+
+
+@pytest.mark.parametrize("bad", [{"box_px": [1, 2, 3, 4]}, "boxes", [{"damage_prob": 0.1}]])
+def test_a_garbled_rejected_list_names_the_localization(run_copy, bad):
+    _add_verifier_candidate(run_copy, bad)
+    with pytest.raises(InputError, match="defects.json: rejected_by_verifier must be"):
+        review_state(run_copy)

@@ -124,7 +124,9 @@ def _map_figure(out: Path) -> bytes | None:
         col = {"accepted": (230, 140, 30), "rejected": (40, 40, 220)}.get(r["status"], (230, 140, 30))
         if r.get("origin") == "operator":
             col = (0, 160, 255)
-        if r.get("edited") or r.get("origin") == "operator" or r["status"] == "rejected":
+        if r.get("origin") == "verifier" and r["status"] == "rejected":
+            continue  # already drawn thin grey from the localization
+        if r.get("edited") or r.get("origin") in ("operator", "verifier") or r["status"] == "rejected":
             box(r["box_px"], col)
     ok, buf = cv2.imencode(".png", view)
     return buf.tobytes()
@@ -306,7 +308,8 @@ def _sec_localization(out: Path, stages: list[dict]) -> str:
                  + _table(["detector score", "damage probability", "θ min (deg)", "θ max (deg)", "z min (mm)",
                            "z max (mm)"], [[r["score"], r["damage_prob"], r["theta_min_deg"], r["theta_max_deg"],
                                            r["z_min_mm"], r["z_max_mm"]] for r in rej], 2)
-                 + "<p>An operator review (<code>lmdrepair review</code>) can draw any of them as a region.</p>")
+                 + "<p>The operator review (<code>lmdrepair review</code>) offers each of them as a rejected "
+                   "region that can be accepted.</p>")
     if tables.get("table_3_7"):
         body += ("<h3>Table 3.7: measured points and the nearest localized centre (eq. 3.12)</h3>"
                  + _table(["point", "measured (r, θ, z)", "localized (r, θ, z)", "δ (mm)", "r (%)"],

@@ -5,11 +5,13 @@ A saved review (``DIR/review/regions.json``)::
     {"format": "lmdrepair-review", "version": 1,
      "based_on": "localize/defects.json", "based_on_sha256": "...",      # the localization it edits
      "spatial_map": {...},
-     "regions": [{"id": 0, "origin": "detected" | "operator", "status": "accepted" | "rejected",
+     "regions": [{"id": 0, "origin": "detected" | "operator" | "verifier", "status": "accepted" | "rejected",
                   "detected_index": 0 | null, "edited": false,
                   "box_px": [x1, y1, x2, y2], "polygon_px": [[x, y], ...]}, ...],
      "localized": [ LocalizedDefect JSON of every accepted region, with "region_id" ]}
 
+``verifier`` regions are the candidates the detector's second-stage verifier judged not damage
+(``rejected_by_verifier`` of the localization): shown rejected, so that the operator can accept one.
 Boxes are map pixels (x along θ, y along z). On a full-turn map a box may run past the
 right edge (``x2`` up to ``x1 + width``): it wraps through θ = 0. ``lmdrepair run --from
 plan-tof`` scans the accepted regions of this file.
@@ -28,7 +30,7 @@ from lmdrepair.io.safeload import load_json_mapping
 
 FORMAT = "lmdrepair-review"
 STATUSES = ("accepted", "rejected")
-ORIGINS = ("detected", "operator")
+ORIGINS = ("detected", "operator", "verifier")
 REGION_KEYS = {"id", "origin", "status", "detected_index", "edited", "box_px", "polygon_px", "score", "note"}
 MAX_REGIONS = 1000
 MAX_POLYGON = 5000
@@ -47,7 +49,7 @@ def _load_json(path: Path, what: str) -> dict:
 
 def review_state(run_dir: Path) -> dict:
     """What the page shows: the map size and scale, and the regions (the saved review if it is current,
-    else every detection, accepted)."""
+    else every detection, accepted, then every candidate the verifier dropped, rejected)."""
     from lmdrepair.inspect.spatial_map import SpatialMap
     from lmdrepair.run.manifest import hash_path
 
@@ -65,6 +67,14 @@ def review_state(run_dir: Path) -> dict:
                 "score": d.get("score"), "box_px": d["box_px"], "polygon_px": d.get("polygon_px", []),
                 "note": "" if d.get("repairable") else d.get("reason", "")}
                for i, d in enumerate(loc.get("defects", []))]
+    cands = loc.get("rejected_by_verifier", [])
+    if not isinstance(cands, list) or not all(isinstance(c, dict) and isinstance(c.get("box_px"), list)
+                                              and isinstance(c.get("damage_prob"), (int, float)) for c in cands):
+        raise InputError(f"{defects_path}: rejected_by_verifier must be a list of {{box_px, damage_prob, ...}}")
+    regions += [{"id": len(regions) + k, "origin": "verifier", "status": "rejected", "detected_index": None,
+                 "edited": False, "score": c.get("score"), "box_px": c["box_px"], "polygon_px": [],
+                 "note": f"verifier: damage probability {float(c['damage_prob']):.2f}"}
+                for k, c in enumerate(cands)]
     saved = False
     if rev_path.is_file():
         try:

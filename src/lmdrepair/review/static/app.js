@@ -64,7 +64,7 @@
       if (r.polygon_px && r.polygon_px.length >= 3)
         el("polygon", {points: r.polygon_px.map(p => p.join(",")).join(" ")}, g);
       const label = el("text", {x: x1 + 3, y: Math.max(y1 - 4, 14)}, g);
-      label.textContent = `#${r.id}${r.origin === "operator" ? " (drawn)" : ""}${r.status === "rejected" ? " rejected" : ""}`;
+      label.textContent = `#${r.id}${r.origin === "operator" ? " (drawn)" : r.origin === "verifier" ? " (verifier)" : ""}${r.status === "rejected" ? " rejected" : ""}`;
       if (r.id === selected) {
         [[x1, y1, "nw"], [x2, y1, "ne"], [x1, y2, "sw"], [x2, y2, "se"]].forEach(([cx, cy, c]) => {
           const h = el("rect", {class: "handle", x: cx - hs, y: cy - hs, width: 2 * hs, height: 2 * hs,
