@@ -1,7 +1,7 @@
 #!/bin/bash
 # NEU-DET round 3: round 1's recipe from scratch (YOLO11n from the YAML, 224 px, seed 0) with the two changes the
 # issue measured or estimated: defects have no up/down (flipud 0.5; round 1 left it at 0, so vertical-flip TTA
-# hurt) and a schedule twice as long (round 1's validation mAP still rose at epoch 147 of 150). About 4.5 h on this
+# hurt) and a schedule twice as long (round 1's validation mAP still rose at epoch 147 of 150). About 4.4–7 h on this
 # VM's 2 cores (53–87 s an epoch): it runs across sessions (--resume continues runs/neu3/weights/last.pt, saved every epoch).
 #   tools/train/train_neu3.sh [--resume]     (runs in $TRAIN_DIR, default /work/lmdrepair-train)
 TRAIN_DIR=${TRAIN_DIR:-/work/lmdrepair-train}
