@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lmdrepair.detect import registry
-from lmdrepair.detect.onnx import Detections, OnnxDetector
+from lmdrepair.detect.onnx import OnnxDetector
 from lmdrepair.detect.verify import CROP_PX, BoxVerifier, VerifyPass, verifier_inputs
 from lmdrepair.errors import InputError
 
@@ -68,8 +68,9 @@ def test_the_pass_caches_per_box_and_drops_below_min_prob():
     assert p.shape == (3,) and ((p >= 0) & (p <= 1)).all()
     np.testing.assert_array_equal(pas.probabilities(boxes[::-1]), p[::-1])  # from the cache, same values
     v.min_prob = float(np.median(p)) + 1e-9
-    kept = pas(Detections(boxes, np.full(3, 0.9), np.zeros(3, np.int64), []))
-    np.testing.assert_array_equal(kept.boxes, boxes[p >= v.min_prob])
+    prob, damage = pas.judge(boxes)
+    np.testing.assert_array_equal(prob, p)
+    np.testing.assert_array_equal(boxes[damage], boxes[p >= v.min_prob])
 
 
 @pytest.mark.skipif(not VERIFIER.is_file(), reason="wear-verify.onnx not shipped")

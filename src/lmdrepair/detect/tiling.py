@@ -171,18 +171,14 @@ class TileDetections:
             d = _drop_wrapped_duplicates(d, self.width, self.pad)
         if refiner is not None:
             d = refiner(d, polygons)
-        prob = np.zeros(0)
-        passed = np.ones(len(d), bool)
-        if verifier is not None and len(d):
-            prob = verifier.probabilities(d.boxes)
-            passed = prob >= verifier.verifier.min_prob
+        prob, passed = verifier.judge(d.boxes) if verifier is not None else (np.ones(len(d)), np.ones(len(d), bool))
         kept, rejected = d.take(np.nonzero(passed)[0]), d.take(np.nonzero(~passed)[0])
         sx, sy = self.scale_xy
         if sx != 1.0 or sy != 1.0:
             kept, rejected = (Detections(e.boxes / [sx, sy, sx, sy], e.scores, e.classes,
                                          [p / [sx, sy] for p in e.polygons]) for e in (kept, rejected))
-        return MapPrediction(kept.take(np.arange(min(len(kept), max_det))), rejected,
-                             prob[~passed] if len(prob) else np.zeros(0), verifier is not None)
+        return MapPrediction(kept.take(np.arange(min(len(kept), max_det))), rejected, prob[~passed],
+                             verifier is not None)
 
 
 @dataclass

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lmdrepair.detect.onnx import Detections, cpu_session
+from lmdrepair.detect.onnx import cpu_session
 from lmdrepair.errors import InputError
 
 CROP_PX = 64  # side of the square crop the classifier sees
@@ -80,7 +80,7 @@ class BoxVerifier:
 
     ``path``: the ONNX file (inputs ``crops`` (N, 3, S, S) float32 and ``features`` (N, 4)
     float32, output (N, 1) probability); ``min_prob``: boxes below it are dropped
-    (:class:`VerifyPass`).
+    (:meth:`VerifyPass.judge`).
     """
 
     def __init__(self, path: str | Path, min_prob: float, threads: int | None = None):
@@ -112,7 +112,7 @@ class BoxVerifier:
 
 class VerifyPass:
     """:class:`BoxVerifier` bound to one working image, cached per box (a threshold sweep
-    meets the same merged box many times): ``pass_(d)`` keeps the boxes of ``d`` judged damage."""
+    meets the same merged box many times); :meth:`judge` says which boxes are damage."""
 
     def __init__(self, verifier: BoxVerifier, image: np.ndarray, px_per_mm: float):
         self.verifier, self.image, self.px_per_mm = verifier, image, float(px_per_mm)
@@ -125,9 +125,10 @@ class VerifyPass:
         if todo:
             p = self.verifier.probabilities(self.image, np.asarray(boxes)[todo], self.px_per_mm)
             self._cache.update({keys[i]: float(v) for i, v in zip(todo, p)})
-        return np.array([self._cache[k] for k in keys])
+        return np.array([self._cache[k] for k in keys], np.float64)
 
-    def __call__(self, d: Detections) -> Detections:
-        if not len(d):
-            return d
-        return d.take(np.nonzero(self.probabilities(d.boxes) >= self.verifier.min_prob)[0])
+    def judge(self, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(prob, damage)`` of ``boxes`` (N, 4): probabilities (N,) and the mask (N,) of those
+        at or above the verifier's ``min_prob``."""
+        prob = self.probabilities(boxes)
+        return prob, prob >= self.verifier.min_prob

@@ -41,7 +41,7 @@ def localize(
     import json
     import math
 
-    from lmdrepair.detect import plots, registry
+    from lmdrepair.detect import registry
     from lmdrepair.detect.imageio import check_image_size, read_image
     from lmdrepair.errors import InputError, OutputError, ParameterError
     from lmdrepair.inspect.localize import annotated_map, defects_document, localize_map
