@@ -128,27 +128,42 @@ def test_card_tile_runs_at_its_own_input_size(data_dir, tmp_path):
         det.predict_batch([img], size=100)
 
 
-def test_card_tta_views_are_mirror_equivariant_and_pooled(data_dir, tmp_path):
-    onnx, base = _copy_with_card(data_dir, tmp_path, {"tta_sizes": [64, 32], "tta_flip_lr": True})
+@pytest.mark.parametrize("lr,ud", [(True, False), (False, True), (True, True)])
+def test_card_tta_views_are_mirror_equivariant_and_pooled(data_dir, tmp_path, lr, ud):
+    onnx, base = _copy_with_card(data_dir, tmp_path, {"tta_sizes": [64, 32], "tta_flip_lr": lr, "tta_flip_ud": ud})
     det = OnnxDetector(onnx, threads=1)
     img = read_image(data_dir / "sample.png")
+    h, w = img.shape[:2]
     d = det.predict_whole([img], conf=0.01, iou=0.5)[0]
-    m = det.predict_whole([img[:, ::-1].copy()], conf=0.01, iou=0.5)[0]
-    # the views of the mirrored image are the mirrored views: the same detections, mirrored
-    w = img.shape[1]
-    order_d, order_m = np.lexsort((d.boxes[:, 0], -d.scores)), np.lexsort((-m.boxes[:, 2], -m.scores))
-    np.testing.assert_allclose(d.scores[order_d], m.scores[order_m], atol=1e-6)
-    np.testing.assert_allclose(d.boxes[order_d][:, [0, 2]], w - m.boxes[order_m][:, [2, 0]], atol=1e-3)
+    assert len(d) > 3
+    # the views of a mirrored image are the mirrored views: the same detections, mirrored
+    for axis_lr, axis_ud in [(True, False)] * lr + [(False, True)] * ud:
+        mirrored = img[::-1 if axis_ud else 1, ::-1 if axis_lr else 1].copy()
+        m = det.predict_whole([mirrored], conf=0.01, iou=0.5)[0]
+        back = m.boxes.copy()
+        if axis_lr:
+            back[:, [0, 2]] = w - m.boxes[:, [2, 0]]
+        if axis_ud:
+            back[:, [1, 3]] = h - m.boxes[:, [3, 1]]
+        order_d, order_m = np.lexsort((d.boxes[:, 1], d.boxes[:, 0], -d.scores)), np.lexsort((back[:, 1], back[:, 0], -m.scores))
+        np.testing.assert_allclose(d.scores[order_d], m.scores[order_m], atol=1e-6)
+        np.testing.assert_allclose(d.boxes[order_d], back[order_m], atol=1e-3)
     # pooled: at least as many candidates survive as in the plain view, and predict_image uses the views
     plain = base.predict_batch([img], conf=0.01, iou=0.5)[0]
     assert len(d) >= len(plain) and len(det.predict_image(img, conf=0.01, iou=0.5)) == len(d)
+    # both mirrorings on: four views per size, more candidates than either mirroring alone
+    if lr and ud:
+        (tmp_path / "lr").mkdir()
+        only_lr = OnnxDetector(_copy_with_card(data_dir, tmp_path / "lr", {"tta_sizes": [64, 32], "tta_flip_lr": True})[0],
+                               threads=1).predict_whole([img], conf=0.01, iou=0.99)[0]
+        assert len(det.predict_whole([img], conf=0.01, iou=0.99)[0]) > len(only_lr)
     # no TTA in the card: predict_whole is predict_batch
     one = base.predict_whole([img], conf=0.01, iou=0.5)[0]
     np.testing.assert_allclose(one.boxes, plain.boxes)
 
 
 @pytest.mark.parametrize("card", [{"tta_sizes": [64, 50]}, {"tta_sizes": []}, {"tta_sizes": "64"},
-                                  {"tta_flip_lr": "yes"}])
+                                  {"tta_flip_lr": "yes"}, {"tta_flip_ud": 1}])
 def test_card_tta_errors_name_the_card(data_dir, tmp_path, card):
     from lmdrepair.errors import InputError
 

@@ -292,9 +292,10 @@ class OnnxDetector:
         # optional per-class score thresholds chosen on validation data (card key ``class_conf``)
         self.iou = float(meta.get("iou", 0.7))
         self.class_conf = self._class_conf(meta.get("class_conf"))
-        # test-time augmentation of whole images (card keys ``tta_sizes``, ``tta_flip_lr``): the
-        # views' detections are pooled before one NMS (see predict_whole); none by default
-        self.tta_sizes, self.tta_flip_lr = self._tta(meta.get("tta_sizes"), meta.get("tta_flip_lr", False))
+        # test-time augmentation of whole images (card keys ``tta_sizes``, ``tta_flip_lr``,
+        # ``tta_flip_ud``): the views' detections are pooled before one NMS (see predict_whole); none by default
+        self.tta_sizes, self.tta_flip_lr, self.tta_flip_ud = self._tta(
+            meta.get("tta_sizes"), meta.get("tta_flip_lr", False), meta.get("tta_flip_ud", False))
         # second-stage box check on surface maps (card key ``verifier``, lmdrepair.detect.verify)
         self.verifier = self._verifier(meta.get("verifier"), n)
 
@@ -312,18 +313,19 @@ class OnnxDetector:
 
         return BoxVerifier(card.parent / spec["model"], float(spec["min_prob"]), threads)
 
-    def _tta(self, sizes, flip) -> tuple[list[int], bool]:
+    def _tta(self, sizes, flip_lr, flip_ud) -> tuple[list[int], bool, bool]:
         card = self.path.with_suffix(".json")
         if sizes is None:
             sizes = [self.imgsz]
         if (not isinstance(sizes, list) or not sizes
                 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 32 and v % 32 == 0 for v in sizes)):
             raise InputError(f"{card}: tta_sizes must be a list of network input sizes, multiples of 32")
-        if not isinstance(flip, bool):
-            raise InputError(f"{card}: tta_flip_lr must be true or false")
-        if self.nm and (len(sizes) > 1 or flip):
+        for key, flip in (("tta_flip_lr", flip_lr), ("tta_flip_ud", flip_ud)):
+            if not isinstance(flip, bool):
+                raise InputError(f"{card}: {key} must be true or false")
+        if self.nm and (len(sizes) > 1 or flip_lr or flip_ud):
             raise InputError(f"{card}: test-time augmentation is for detectors, not segmenters")
-        return [int(v) for v in sizes], flip
+        return [int(v) for v in sizes], flip_lr, flip_ud
 
     def _class_conf(self, raw) -> np.ndarray | None:
         if raw is None:
@@ -411,24 +413,31 @@ class OnnxDetector:
         """Detect in whole images (each letterboxed whole), with the card's test-time augmentation.
 
         Each image is run at every size of ``tta_sizes`` (default: ``imgsz`` alone) and, with
-        ``tta_flip_lr``, mirrored left-right too; the views' detections (mapped back to the
-        image) are pooled and one class-aware NMS at ``iou`` keeps the best. With one view this
-        is :meth:`predict_batch`. (NEU-DET, validation split: 224 + 192 px with mirrors 74.4 %
-        mAP@0.5 against 73.1 % for one view; docs/models.md.)
+        ``tta_flip_lr`` / ``tta_flip_ud``, mirrored left-right / upside down too (both: all four
+        mirrorings); the views' detections (mapped back to the image) are pooled and one class-aware
+        NMS at ``iou`` keeps the best. With one view this is :meth:`predict_batch`. (NEU-DET,
+        validation split: 224 + 192 px with left-right mirrors 74.4 % mAP@0.5 against 73.1 % for
+        one view; docs/models.md.)
         """
-        views = [(size, flip) for size in self.tta_sizes for flip in ((False, True) if self.tta_flip_lr else (False,))]
+        views = [(size, lr, ud) for size in self.tta_sizes for lr in ((False, True) if self.tta_flip_lr else (False,))
+                 for ud in ((False, True) if self.tta_flip_ud else (False,))]
         if len(views) == 1:
             return self.predict_batch(imgs, conf, iou, max_det, size=views[0][0])
         import cv2
 
         per_view = []
-        for size, flip in views:
-            src = [cv2.flip(im, 1) for im in imgs] if flip else imgs
+        for size, lr, ud in views:
+            code = -1 if lr and ud else (1 if lr else 0)  # cv2.flip: 1 about the vertical axis, 0 the horizontal
+            src = [cv2.flip(im, code) for im in imgs] if lr or ud else imgs
             out = self.predict_batch(src, conf, iou, max_det, size=size)
-            if flip:
-                for im, d in zip(imgs, out):
-                    w = im.shape[1]
-                    d.boxes = np.column_stack([w - d.boxes[:, 2], d.boxes[:, 1], w - d.boxes[:, 0], d.boxes[:, 3]])
+            for im, d in zip(imgs, out):
+                h, w = im.shape[:2]
+                x0, y0, x1, y1 = d.boxes.T
+                if lr:
+                    x0, x1 = w - x1, w - x0
+                if ud:
+                    y0, y1 = h - y1, h - y0
+                d.boxes = np.column_stack([x0, y0, x1, y1]).reshape(-1, 4)
             per_view.append(out)
         result = []
         for k in range(len(imgs)):
@@ -444,6 +453,6 @@ class OnnxDetector:
                       keep_masks: bool = False) -> Detections:
         """Detect in one image, letterboxed whole (with the card's test-time augmentation, see
         :meth:`predict_whole`; :mod:`lmdrepair.detect.tiling` for big maps)."""
-        if keep_masks or len(self.tta_sizes) == 1 and not self.tta_flip_lr:
+        if keep_masks or len(self.tta_sizes) == 1 and not (self.tta_flip_lr or self.tta_flip_ud):
             return self.predict_batch([img], conf, iou, max_det, keep_masks, size=self.tta_sizes[0])[0]
         return self.predict_whole([img], conf, iou, max_det)[0]
