@@ -120,6 +120,7 @@ class VerifyPass:
 
     def probabilities(self, boxes: np.ndarray) -> np.ndarray:
         """(N,) damage probability of ``boxes`` (N, 4) working-image px."""
+        # keyed by the box alone (BoxRefiner adds the class): the verifier is class-blind
         keys = [np.asarray(b, np.float64).tobytes() for b in boxes]
         todo = [i for i, k in enumerate(keys) if k not in self._cache]
         if todo:
