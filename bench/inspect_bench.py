@@ -1,7 +1,8 @@
 """Stage-2 benchmark on the thesis's virtual cases (Table 3.4), end to end from rendered video.
 
     nice -n 10 .venv/bin/python bench/inspect_bench.py [--cases case1,case2] [--full-frames] [--out DIR]
-                                                       [--threads 2]
+                                                       [--threads 2] [--wear-set N --wear-seed S
+                                                       [--wear-nuisances SPEC [--textures DIR]] [--wear-sound]]
 
 Per case: the virtual cell executes the default inspection plan (Alg. 3.1) and writes a run folder
 (frames as MJPG video, a 48-row partial scan unless ``--full-frames``); then stage 2 runs on the files:
@@ -203,16 +204,23 @@ def run_case(name: str, full_frames: bool, keep: Path | None, det) -> dict:
     return out
 
 
-def wear_set(out: Path, count: int, seed: int, det) -> dict:
+def wear_set(out: Path, count: int, seed: int, det, nuisances: str | None = None, damage: bool = True,
+             textures: Path | None = None) -> dict:
     """Stitched maps of random damaged parts (the ``sim map-set`` parts, seeds ``seed..seed+count-1``)
     rendered by the virtual camera, in the mask layout, and the shipped ``wear`` model validated on them
-    exactly as ``lmdrepair detect val`` does (box IoU >= 0.5, operating threshold)."""
+    exactly as ``lmdrepair detect val`` does (box IoU >= 0.5, operating threshold).
+
+    ``nuisances`` (a ``sim inspect --nuisances`` spec) paints marks that are not damage on each part
+    itself (seeded by the part's seed), so the camera films them; each truth JSON lists them under
+    ``"nuisances"``. ``damage=False``: the same parts without their defects (false positives)."""
     from lmdrepair.detect.mapval import validate_maps
     from lmdrepair.inspect.runfiles import read_inspection_run
     from lmdrepair.inspect.stitch import stitch_run
+    from lmdrepair.sim.appearance import SurfaceAppearance
     from lmdrepair.sim.camera import INSPECTION_ROI_ROWS
     from lmdrepair.sim.config import CameraConfig
     from lmdrepair.sim.mapset import CLASS_NAME, map_instances, random_part, seam_theta_deg
+    from lmdrepair.sim.nuisance import surface_markings
     from lmdrepair.sim.run import make_inspection_plan, run_inspection
     from lmdrepair.sim.surface_map import render_surface_map
     from lmdrepair.sim.workpiece import Workpiece
@@ -224,11 +232,15 @@ def wear_set(out: Path, count: int, seed: int, det) -> dict:
     for k in range(count):
         s = seed + k
         cfg = random_part(s)
+        if not damage:
+            cfg = cfg.model_copy(update={"name": f"sound-{s}", "defects": []})
         wp = Workpiece(cfg)
         th0 = seam_theta_deg(wp)
+        look = None if nuisances is None else SurfaceAppearance(
+            wp, markings=surface_markings(wp, nuisances, [s, 0x4E55], textures=textures))
         plan = make_inspection_plan(wp, camera=CameraConfig(roi_height_px=INSPECTION_ROI_ROWS), seed=s)
         with tempfile.TemporaryDirectory() as d:
-            run_inspection(wp, plan, Path(d) / "run", ground_truth=False)
+            run_inspection(wp, plan, Path(d) / "run", ground_truth=False, appearance=look)
             st = stitch_run(read_inspection_run(Path(d) / "run"), read_inspection_run(Path(d) / "run").calibration,
                             theta0_deg=th0)
         frames += sum(c["frames"] for c in st.report["cycles"])
@@ -245,6 +257,8 @@ def wear_set(out: Path, count: int, seed: int, det) -> dict:
         ann = m.annotations()
         ann["part"] = cfg.model_dump(mode="json")
         ann["instances"] = {str(j + 1): d for j, d in enumerate(defect_of) if j + 1 in ids}
+        if look is not None:  # not damage; boxes in px of the markings grid, not of this map
+            ann["nuisances"] = {"px_per_mm": look.markings.px_per_mm, "records": list(look.markings.records)}
         (out / "truth" / f"{stem}.json").write_text(json.dumps(ann, indent=1))
         print(f"  stitched map {k + 1}/{count} (seed {s}, {st.image.shape[1]}x{st.image.shape[0]}, "
               f"{len(ids)} instance(s)) {time.perf_counter() - t0:.0f} s", flush=True)
@@ -261,6 +275,10 @@ def main() -> None:
     ap.add_argument("--wear-set", type=int, default=0, metavar="COUNT",
                     help="also stitch COUNT random damaged parts and validate the wear model on them (needs --out)")
     ap.add_argument("--wear-seed", type=int, default=500000, help="first seed of --wear-set")
+    ap.add_argument("--wear-nuisances", default=None, metavar="SPEC",
+                    help="paint marks that are not damage on each --wear-set part (sim inspect --nuisances)")
+    ap.add_argument("--wear-sound", action="store_true", help="--wear-set parts without their defects")
+    ap.add_argument("--textures", type=Path, default=None, help="NEU-DET folder for --wear-nuisances scale/crazing")
     a = ap.parse_args()
     cv2.setNumThreads(a.threads)
     os.environ.setdefault("OMP_NUM_THREADS", str(a.threads))
@@ -272,7 +290,7 @@ def main() -> None:
     if a.wear_set:
         if a.out is None:
             ap.error("--wear-set needs --out")
-        r = wear_set(a.out / "wear_set", a.wear_set, a.wear_seed, det)
+        r = wear_set(a.out / "wear_set", a.wear_set, a.wear_seed, det, a.wear_nuisances, not a.wear_sound, a.textures)
         m = r["metrics"]
         keys = [k for k in m if not isinstance(m[k], (dict, list))]
         print("wear model on stitched maps:", json.dumps({k: m[k] for k in keys}))

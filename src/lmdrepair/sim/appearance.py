@@ -13,10 +13,12 @@ and rotation, or the unwrapped map) samples the same seeded pattern:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
+from lmdrepair.errors import ParameterError
 from lmdrepair.sim.config import AppearanceConfig
 from lmdrepair.sim.workpiece import Workpiece
 
@@ -24,22 +26,26 @@ TWO_PI = 2.0 * math.pi
 
 
 class _PeriodicGrid:
-    """Smoothed Gaussian noise on a ``(nz, nu)`` grid, periodic in u, bilinear lookup."""
+    """Values on a ``(nz, nu)`` grid, periodic in u (arc, mm), nodes ``du`` / ``dz`` mm apart from
+    ``u = 0`` / ``z = z0``; bilinear lookup, clamped in z."""
 
-    def __init__(self, rng: np.random.Generator, circumference_mm: float, z0: float, z1: float,
-                 cell_mm: float, smooth_cells: float):
+    def __init__(self, grid: np.ndarray, du: float, z0: float, dz: float):
+        self.grid = np.ascontiguousarray(grid, np.float32)
+        self.nz, self.nu = self.grid.shape
+        self.du, self.z0, self.dz = du, z0, dz
+        self.flat = self.grid.ravel()
+
+    @classmethod
+    def noise(cls, rng: np.random.Generator, circumference_mm: float, z0: float, z1: float,
+              cell_mm: float, smooth_cells: float) -> "_PeriodicGrid":
+        """Smoothed Gaussian noise, unit variance, cells of about ``cell_mm`` round the turn."""
         nu = max(int(round(circumference_mm / cell_mm)), 4)
-        self.du = circumference_mm / nu
-        self.z0 = z0
-        self.dz = cell_mm
         nz = int(math.ceil((z1 - z0) / cell_mm)) + 2
         g = rng.standard_normal((nz, nu))
         if smooth_cells > 0:
             g = ndimage.gaussian_filter(g, smooth_cells, mode=("nearest", "wrap"))
         g = (g - g.mean()) / (g.std() + 1e-12)
-        self.grid = g.astype(np.float32)
-        self.nu, self.nz = nu, nz
-        self.flat = self.grid.ravel()
+        return cls(g, circumference_mm / nu, z0, cell_mm)
 
     def __call__(self, u_mm: np.ndarray, z_mm: np.ndarray) -> np.ndarray:
         fu = np.asarray(u_mm, dtype=np.float32) / np.float32(self.du)
@@ -58,18 +64,56 @@ class _PeriodicGrid:
         return top * (1 - az) + bot * az
 
 
-class SurfaceAppearance:
-    """Albedo, sheen and tint of a workpiece's surface (seeded by ``cfg.seed``)."""
+@dataclass(frozen=True, eq=False)
+class SurfaceMarkings:
+    """Marks on the part's own surface — stains, oil, scale, scratches, painted sound geometry
+    (:func:`lmdrepair.sim.nuisance.surface_markings`) — as an albedo factor on an unwrapped grid.
 
-    def __init__(self, part: Workpiece, cfg: AppearanceConfig | None = None):
+    ``factor``: (H, W) float32, 1 where the surface is unmarked; column ``j`` is the arc at
+    ``theta0_rad + (j + 0.5) / (px_per_mm * radius_mm)``, row ``i`` the axial position
+    ``z0_mm + (i + 0.5) / px_per_mm`` (the layout of ``render_surface_map``). ``records``: what
+    was painted (kind, parameters in mm, box in grid px). Looked up bilinearly, wrapping round the
+    turn, so a camera frame at any pose sees the same marks as the unwrapped map.
+    """
+
+    factor: np.ndarray
+    px_per_mm: float
+    radius_mm: float
+    theta0_rad: float
+    z0_mm: float
+    records: tuple = ()
+
+    def __post_init__(self):
+        f = np.asarray(self.factor)
+        if f.ndim != 2 or f.shape[0] < 2 or f.shape[1] < 4 or not np.all(np.isfinite(f)) or f.min() < 0:
+            raise ParameterError(f"markings factor must be a finite, non-negative (H >= 2, W >= 4) array, "
+                                 f"got {f.dtype} {f.shape}")
+        if not (math.isfinite(self.px_per_mm) and self.px_per_mm > 0 and math.isfinite(self.radius_mm)
+                and self.radius_mm > 0):
+            raise ParameterError("markings px_per_mm and radius_mm must be positive")
+        step = 1.0 / self.px_per_mm
+        object.__setattr__(self, "_grid", _PeriodicGrid(f, step, self.z0_mm + 0.5 * step, step))
+
+    def __call__(self, theta_rad: np.ndarray, z_mm: np.ndarray) -> np.ndarray:
+        """Albedo factor (float32) at points ``(theta rad, z mm)``."""
+        u = np.mod(np.asarray(theta_rad, np.float64) - self.theta0_rad, TWO_PI) * self.radius_mm - 0.5 / self.px_per_mm
+        return self._grid(u, z_mm)
+
+
+class SurfaceAppearance:
+    """Albedo, sheen and tint of a workpiece's surface (seeded by ``cfg.seed``); ``markings``:
+    marks painted on the surface (:class:`SurfaceMarkings`), multiplying its albedo."""
+
+    def __init__(self, part: Workpiece, cfg: AppearanceConfig | None = None, markings: SurfaceMarkings | None = None):
         self.part = part
         self.cfg = cfg or part.cfg.appearance
+        self.markings = markings
         c = self.cfg
         rng = np.random.default_rng(c.seed)
         R, L = part.radius_mm, part.length_mm
         self.circ = TWO_PI * R
-        self.fine = _PeriodicGrid(rng, self.circ, -2.0, L + 2.0, c.texture_cell_mm, 0.6)
-        self.coarse = _PeriodicGrid(rng, self.circ, -8.0, L + 8.0, 2.0, 1.5)
+        self.fine = _PeriodicGrid.noise(rng, self.circ, -2.0, L + 2.0, c.texture_cell_mm, 0.6)
+        self.coarse = _PeriodicGrid.noise(rng, self.circ, -8.0, L + 8.0, 2.0, 1.5)
         # turning marks: 1-D profile along z at 0.05 mm, band limited (0.3..3 mm)
         self.mark_dz = 0.05
         n = int(math.ceil((L + 4.0) / self.mark_dz)) + 2
@@ -115,6 +159,8 @@ class SurfaceAppearance:
         alb = np.float32(c.base_albedo) * (1.0 + np.float32(c.turning_marks) * marks
                                            + np.float32(c.fine_noise) * fine + np.float32(c.coarse_noise) * coarse)
         spec = np.float32(c.specular) * (1.0 + 0.4 * marks)
+        if self.markings is not None:
+            alb = alb * self.markings(theta, z)
         oxide = None
         near = None
         if self.part.features:

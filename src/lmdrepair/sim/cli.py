@@ -129,12 +129,19 @@ def inspect(
                                                "and copied into run.yaml (default: the true camera, marked so)"),
     hand_eye: Optional[Path] = typer.Option(None, help="hand_eye.yaml (camera/ToF on the TCP) used to plan and to "
                                             "log the camera pose (default: the true tool)"),
+    nuisances: Optional[str] = typer.Option(
+        None, "--nuisances", help="paint marks that are NOT damage on the part itself, for the camera to see: a mean "
+        "count (e.g. 6) or kind[:n],... of stain oil fingerprint oxidation scale fretting scratch turning_band keyway "
+        "hole shoulder crazing (glare, blur, exposure and seams come from the rendered camera itself)"),
+    nuisance_seed: int = typer.Option(0, "--nuisance-seed", help="seed of what --nuisances paints and where"),
+    textures: Optional[Path] = typer.Option(None, "--textures", help="NEU-DET folder, for --nuisances scale/crazing"),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
     """Execute an inspection plan: frames + angles.csv + tcp_poses.csv + run.yaml (docs/run_format.md).
 
     --plan takes the virtual cell's plan YAML (sim plan-inspection) or the inspection_plan.yaml of
-    `lmdrepair inspect plan-inspection`."""
+    `lmdrepair inspect plan-inspection`. With --nuisances the painted marks are listed under
+    "surface_markings" in ground_truth.json."""
     from lmdrepair.errors import ParameterError
     from lmdrepair.inspect.calibration import read_camera_calibration, read_hand_eye
     from lmdrepair.sim.config import InspectionPlan, load_yaml_model
@@ -158,13 +165,22 @@ def inspect(
         pl = pl.model_copy(update={"camera": pl.camera.model_copy(update={"roi_height_px": None})})
     if max_frames is not None and max_frames < 1:
         raise ParameterError("--max-frames must be >= 1")
+    look = None
+    if nuisances is not None:
+        from lmdrepair.sim.appearance import SurfaceAppearance
+        from lmdrepair.sim.nuisance import NuisanceSpec, surface_markings
+
+        look = SurfaceAppearance(wp, markings=surface_markings(wp, NuisanceSpec.parse(nuisances), nuisance_seed,
+                                                               textures=textures))
+    elif textures is not None:
+        raise ParameterError("--textures: only used with --nuisances")
 
     def progress(done: int, total: int) -> None:
         if not quiet and (done % 50 == 0 or done == total):
             typer.echo(f"\r{done}/{total} frames", nl=done == total, err=True)
 
     res = run_inspection(wp, pl, out, frames=frames, progress=progress, max_frames=max_frames, calibration=cal,
-                         hand_eye=he, calibration_source=str(calibration) if calibration else None)
+                         hand_eye=he, calibration_source=str(calibration) if calibration else None, appearance=look)
     if not quiet:
         fps = res.n_frames / res.render_s if res.render_s > 0 else float("inf")
         which = f"calibration {calibration}" if calibration else "the true camera written as its calibration"

@@ -77,6 +77,8 @@ WEIGHTS = {"stain": 3, "oil": 2, "fingerprint": 2, "oxidation": 2, "scale": 1.5,
 _STAGE = {k: 0 for k in KINDS} | {"glare": 1, "blur": 2, "exposure": 2, "seam": 2}
 MAX_PER_MAP = 64
 GEOMETRY_CLEARANCE_MM = 3.0
+# what lies on the part itself (a rendered camera makes its own glare, blur, exposure and seams)
+SURFACE_KINDS = tuple(k for k in KINDS if _STAGE[k] == 0)
 
 
 @dataclass(frozen=True)
@@ -685,7 +687,8 @@ def damage_slope(part, m) -> np.ndarray | None:
 def apply_nuisances(image: np.ndarray, px_per_mm: float, spec: NuisanceSpec | str, seed: int | list[int], *,
                     instances: np.ndarray | None = None, slope: np.ndarray | None = None,
                     light_elevation_deg: float = 70.0, light_azimuth_deg: float = 90.0, ambient: float = 0.15,
-                    textures: str | Path | None = None) -> tuple[np.ndarray, list[dict]]:
+                    textures: str | Path | None = None, kinds: tuple[str, ...] = KINDS
+                    ) -> tuple[np.ndarray, list[dict]]:
     """Paint nuisances on ``image`` ((H, W) grey or (H, W, 3) RGB uint8, a full-turn unwrapped map at
     ``px_per_mm``); returns the new image (same shape and dtype) and one record per nuisance painted
     (``kind``, parameters in mm, ``box_xyxy`` inclusive px).
@@ -693,7 +696,8 @@ def apply_nuisances(image: np.ndarray, px_per_mm: float, spec: NuisanceSpec | st
     ``instances`` (H, W) are the map's damage instance ids: geometry keeps clear of them, seams do not
     move them, ``crazing`` lies only inside them. ``slope`` (:func:`damage_slope`) takes tilted damage walls
     out of the glare lobe. The light (deg, same convention as ``render_surface_map``) shades sound geometry.
-    ``textures`` is a NEU-DET folder for the ``scale`` and ``crazing`` kinds. The input is not modified.
+    ``textures`` is a NEU-DET folder for the ``scale`` and ``crazing`` kinds. ``kinds``: the kinds a density
+    draws from (a spec of counts naming another raises :class:`ParameterError`). The input is not modified.
     """
     if isinstance(spec, str):
         spec = NuisanceSpec.parse(spec)
@@ -714,9 +718,12 @@ def apply_nuisances(image: np.ndarray, px_per_mm: float, spec: NuisanceSpec | st
     tex = None if textures is None else Path(textures)
     if tex is not None and not tex.is_dir():
         raise InputError(f"{tex}: textures folder (NEU-DET) not found")
+    outside = sorted(k for k, n in (spec.counts or {}).items() if n and k not in kinds)
+    if outside:
+        raise ParameterError(f"--nuisances: {', '.join(outside)} cannot be painted here (kinds allowed: {', '.join(kinds)})")
     if not spec.active:
         return img.copy(), []
-    allowed = tuple(k for k in KINDS if (tex is not None or k not in ("scale", "crazing"))
+    allowed = tuple(k for k in KINDS if k in kinds and (tex is not None or k not in ("scale", "crazing"))
                     and (inst.any() or k != "crazing"))
     if spec.counts is not None and tex is None and any(spec.counts.get(k) for k in ("scale", "crazing")):
         raise ParameterError("nuisance kinds scale/crazing need textures (a NEU-DET folder)")
@@ -733,3 +740,31 @@ def apply_nuisances(image: np.ndarray, px_per_mm: float, spec: NuisanceSpec | st
                                              for k, v in r.items()}})
     out = np.clip(ctx.img + 0.5, 0, 255).astype(np.uint8)
     return out.reshape(img.shape), records
+
+
+def surface_markings(part, spec: NuisanceSpec | str, seed: int | list[int], *, px_per_mm: float = 6.0,
+                     textures: str | Path | None = None):
+    """Nuisances of ``spec`` painted on ``part`` itself, for the rendered camera to see.
+
+    The part's unwrapped map is rendered plainly (``render_surface_map``, ``vary=False``) at
+    ``px_per_mm``, the surface kinds (:data:`SURFACE_KINDS`: marks and sound geometry, not the camera's
+    glare, blur, exposure steps or seams) are painted on it as :func:`apply_nuisances` does, and the
+    painted / plain brightness ratio becomes a :class:`~lmdrepair.sim.appearance.SurfaceMarkings` (1 where
+    nothing was painted) for :class:`~lmdrepair.sim.appearance.SurfaceAppearance`. Marks change
+    brightness, not colour; sound geometry keeps the shading of the map's light (70° elevation).
+    Returns the markings; what was painted is in their ``records`` (boxes in grid px at ``px_per_mm``).
+    """
+    from lmdrepair.sim.appearance import SurfaceMarkings
+    from lmdrepair.sim.surface_map import render_surface_map
+
+    if not (math.isfinite(px_per_mm) and 0.5 <= px_per_mm <= 20):
+        raise ParameterError(f"markings px_per_mm must lie in 0.5..20, got {px_per_mm}")
+    m = render_surface_map(part, px_per_mm, vary=False)
+    labels = np.zeros(m.image.shape[:2], np.int32)
+    for i, mk in enumerate(m.masks):
+        labels[mk & (labels == 0)] = i + 1
+    painted, records = apply_nuisances(m.image, px_per_mm, spec, seed, instances=labels,
+                                       slope=damage_slope(part, m), textures=textures, kinds=SURFACE_KINDS)
+    factor = (painted.astype(np.float32) + 1.0) / (m.image.astype(np.float32) + 1.0)
+    return SurfaceMarkings(factor, float(px_per_mm), float(m.radius_mm), math.radians(m.theta0_deg), float(m.z0_mm),
+                           tuple(records))

@@ -33,6 +33,7 @@ from lmdrepair.inspect.runfiles import (ANGLES_FILE, RUN_FILE, TCP_FILE, AngleLo
                                         read_inspection_run, run_yaml_text, tcp_poses_csv_text, write_tof_readings)
 from lmdrepair.inspect.scan_plan import InspectionScanPlan, plan_inspection
 from lmdrepair.io.atomic import atomic_output_dir, atomic_write_text
+from lmdrepair.sim.appearance import SurfaceAppearance
 from lmdrepair.sim.camera import INSPECTION_ROI_ROWS, Camera, radial_pose
 from lmdrepair.sim.config import CameraConfig, CameraTarget, InspectionPlan, ScanCycle, ToolConfig
 from lmdrepair.sim.positioner import simulate_rotation
@@ -108,14 +109,16 @@ class InspectionResult:
 def run_inspection(part: Workpiece, plan: InspectionPlan, out_dir: str | os.PathLike, *, frames: str = "video",
                    progress: Callable[[int, int], None] | None = None, max_frames: int | None = None,
                    ground_truth: bool = True, calibration: CameraCalibration | None = None,
-                   hand_eye: HandEyeCalibration | None = None, calibration_source: str | None = None
-                   ) -> InspectionResult:
+                   hand_eye: HandEyeCalibration | None = None, calibration_source: str | None = None,
+                   appearance: SurfaceAppearance | None = None) -> InspectionResult:
     """Execute an inspection plan; write the run folder (see module docstring) atomically.
 
     ``calibration``/``hand_eye``: the calibration files the cell was commissioned with; they go into
     run.yaml (camera intrinsics/distortion, hand-eye mounting and the camera pose derived from it).
     Without them the virtual camera's true values are written, marked as such. ``frames``: ``"video"``
     (MJPG .avi per cycle) or ``"png"``. ``max_frames`` truncates each cycle (demos, tests).
+    ``appearance``: the part's look (default: its own), e.g. with surface markings (nuisances painted on
+    the part, listed under ``"surface_markings"`` in ground_truth.json).
     """
     if frames not in ("video", "png"):
         raise ParameterError(f"frames: use 'video' or 'png', not {frames!r}")
@@ -124,7 +127,7 @@ def run_inspection(part: Workpiece, plan: InspectionPlan, out_dir: str | os.Path
     he = hand_eye or true_hand_eye(plan.tool)
     source = calibration_source or (cal.source if calibration is None else (cal.source or "calibration file"))
     cal.check_image_size(camera.width, camera.height, "the virtual camera's image")
-    scene = Scene(part, lights=plan.lights)
+    scene = Scene(part, appearance, lights=plan.lights)
     renderer = Renderer(scene, camera)
     T_tc_true = T_tcp_camera(plan.tool)
     logs, tcps = [], []
@@ -213,7 +216,11 @@ def run_inspection(part: Workpiece, plan: InspectionPlan, out_dir: str | os.Path
 
             from lmdrepair.sim.config import dump_yaml_model
 
-            atomic_write_text(stage / "ground_truth.json", json.dumps(part.ground_truth(), indent=1))
+            truth = part.ground_truth()
+            marks = appearance.markings if appearance is not None else None
+            if marks is not None:  # not damage: no defect, no mask
+                truth["surface_markings"] = {"px_per_mm": marks.px_per_mm, "records": list(marks.records)}
+            atomic_write_text(stage / "ground_truth.json", json.dumps(truth, indent=1))
             atomic_write_text(stage / "sim_plan.yaml", dump_yaml_model(plan))
     return InspectionResult(Path(out_dir), total, t_render)
 

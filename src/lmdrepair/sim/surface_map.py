@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from lmdrepair.errors import ParameterError
-from lmdrepair.sim.appearance import SurfaceAppearance
+from lmdrepair.sim.appearance import SurfaceAppearance, SurfaceMarkings
 from lmdrepair.sim.config import AppearanceConfig
 from lmdrepair.sim.workpiece import Workpiece
 
@@ -83,14 +83,15 @@ def _varied(base: AppearanceConfig, rng: np.random.Generator) -> AppearanceConfi
 def render_surface_map(part: Workpiece, px_per_mm: float = 6.08, *, seed: int = 0, vary: bool = True,
                        rgb: bool = False, theta0_deg: float = 0.0, z_range_mm: tuple[float, float] | None = None,
                        mask_threshold: float = 0.0, rows_per_chunk: int = 256, light_elevation_deg: float = 70.0,
-                       light_azimuth_deg: float = 90.0) -> SurfaceMap:
+                       light_azimuth_deg: float = 90.0, markings: SurfaceMarkings | None = None) -> SurfaceMap:
     """Render the unwrapped map of ``part`` at ``px_per_mm`` (full turn from ``theta0_deg``).
 
     A defect's mask holds the pixels where its own depth exceeds
     ``mask_threshold`` times its maximum depth. With ``vary=False`` the light comes from
     ``light_elevation_deg`` above the surface (90 = along the normal, like a camera's coaxial ring light)
     and ``light_azimuth_deg`` (0 = from +theta, 90 = from +z); an oblique light shades a cavity's walls
-    unevenly, which moves a detector's box toward the shaded side.
+    unevenly, which moves a detector's box toward the shaded side. ``markings``: marks painted on the
+    surface (:func:`lmdrepair.sim.nuisance.surface_markings`), as the rendered camera sees them.
     """
     if not (px_per_mm > 0):
         raise ParameterError(f"px_per_mm must be > 0, got {px_per_mm}")
@@ -104,7 +105,7 @@ def render_surface_map(part: Workpiece, px_per_mm: float = 6.08, *, seed: int = 
         raise ParameterError(f"px_per_mm {px_per_mm} gives a {W} x {H} map; too large")
     rng = np.random.default_rng(seed)
     app_cfg = _varied(part.cfg.appearance, rng) if vary else part.cfg.appearance
-    app = SurfaceAppearance(part, app_cfg)
+    app = SurfaceAppearance(part, app_cfg, markings)
     if vary:
         elev, azim = math.radians(rng.uniform(35, 90)), rng.uniform(0, TWO_PI)
         ambient, gain, noise = rng.uniform(0.08, 0.25), rng.uniform(0.85, 1.2), rng.uniform(0.5, 3.0)
