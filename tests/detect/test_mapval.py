@@ -124,3 +124,23 @@ def test_sweep_rows_threshold_choice_and_ap_by_hand():
     # envelope: precision 1.0 up to recall .25, .75 up to .75, 0 beyond: (26 * 1 + 50 * .75) / 101
     ap = interpolated_ap(np.array([0.75, 0.5, 0.25]), np.array([0.75, 2 / 3, 1.0]))
     assert ap == pytest.approx((26 * 1.0 + 50 * 0.75) / 101)
+
+
+def test_a_set_without_damage_reports_false_positives_not_precision(tmp_path, blob):
+    from lmdrepair.detect.mapval import per_kind_table
+
+    src = _mask_folder(tmp_path / "maps", [[(20, 10, 60, 50)], [], [(150, 30, 230, 70), (0, 80, 300, 90)]])
+    for k in range(3):  # the same images with no damage labelled: every detection is a false positive
+        cv2.imwrite(str(src / "masks" / f"m{k}.png"), np.zeros((120, 300), np.uint16))
+        t = json.loads((src / "truth" / f"m{k}.json").read_text())
+        (src / "truth" / f"m{k}.json").write_text(json.dumps({**t, "defects": []}))
+    m = validate_maps(blob(), src, tmp_path / "eval")
+    assert m["instances"] == 0 and m["false_positives"] == 3 and m["false_positives_per_map"] == pytest.approx(1.0)
+    assert m["precision"] is None and m["recall"] is None and m["map50"] is None and m["map50_95"] is None
+    text = per_kind_table(m)
+    assert "no damage instances" in text and "3 false positive(s), 1.00 per map" in text and "P " not in text
+    assert json.loads((tmp_path / "eval" / "metrics.json").read_text())["false_positives"] == 3
+    assert not (tmp_path / "eval" / "pr_curve.png").exists()
+    # a damaged set states its false positives beside P and R
+    dmg = validate_maps(blob(), _mask_folder(tmp_path / "d", [[(20, 10, 60, 50)]]), None)
+    assert dmg["false_positives"] == 0 and "0 false positive(s)" in per_kind_table(dmg)

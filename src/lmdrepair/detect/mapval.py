@@ -221,10 +221,13 @@ def validate_maps(
     recall = tp_counts / max(n_gt, 1)
     precision = np.where(det_counts[:, None] > 0, tp_counts / np.maximum(det_counts[:, None], 1), 1.0)
     aps = np.array([interpolated_ap(recall[:, j], precision[:, j]) for j in range(len(IOU_THRESHOLDS))])
+    # maps without damage (a false-positive set): precision, recall and AP have nothing to count; null
     m = {
         "images": len(images), "instances": int(n_gt), "conf": conf,
-        "precision": n_op_tp / n_op_det if n_op_det else 1.0, "recall": n_op_tp / max(n_gt, 1),
-        "map50": float(aps[0]), "map50_95": float(aps.mean()),
+        "precision": (n_op_tp / n_op_det if n_op_det else 1.0) if n_gt else None,
+        "recall": n_op_tp / n_gt if n_gt else None,
+        "map50": float(aps[0]) if n_gt else None, "map50_95": float(aps.mean()) if n_gt else None,
+        "false_positives": int(n_op_det - n_op_tp), "false_positives_per_map": (n_op_det - n_op_tp) / len(images),
         "per_kind_recall": {k: {"instances": n, "found": f, "recall": f / n} for k, (n, f) in sorted(kinds_found.items())},
         "mask_iou_mean": float(np.mean(mask_ious)) if mask_ious else float("nan"),
         "mask_iou_median": float(np.median(mask_ious)) if mask_ious else float("nan"),
@@ -244,8 +247,9 @@ def validate_maps(
             (stage / "metrics.json").write_text(json.dumps(m, indent=1) + "\n")
             (stage / "per_kind.md").write_text(per_kind_table(m) + "\n")
             order = np.argsort(recall[:, 0], kind="stable")
-            (stage / "pr_curve.png").write_bytes(plots.pr_png({"damage": (recall[order, 0], precision[order, 0])},
-                                                              {"damage": {"ap50": m["map50"]}}, m["map50"]))
+            if n_gt:
+                (stage / "pr_curve.png").write_bytes(plots.pr_png({"damage": (recall[order, 0], precision[order, 0])},
+                                                                  {"damage": {"ap50": m["map50"]}}, m["map50"]))
             if drawn:
                 (stage / "maps").mkdir()
                 for stem, png in drawn.items():
@@ -259,10 +263,17 @@ def per_kind_table(m: dict) -> str:
     rows = ["| defect kind | instances | found | recall % |", "|---|---:|---:|---:|"]
     for kind, r in m["per_kind_recall"].items():
         rows.append(f"| {kind} | {r['instances']} | {r['found']} | {100 * r['recall']:.1f} |")
+    verifier = ' (second-stage verifier on)' if m.get('verified') else ''
+    fp = f"{m['false_positives']} false positive(s), {m['false_positives_per_map']:.2f} per map"
+    if not m["instances"]:
+        rows = [f"maps {m['images']}, no damage instances (a false-positive set), threshold {m['conf']:.3g}: "
+                f"{fp}{verifier}", "", "| threshold | false positives | per map |", "|---:|---:|---:|"]
+        rows += [f"| {r['conf']:.2f} | {r['false_positives']} | {r['false_positives'] / m['images']:.2f} |"
+                 for r in m.get("threshold_sweep", [])[4::5]]
+        return "\n".join(rows)
     rows += ["", f"maps {m['images']}, instances {m['instances']}, threshold {m['conf']:.3g}: "
              f"P {100 * m['precision']:.1f} %, R {100 * m['recall']:.1f} %, box mAP@0.5 {100 * m['map50']:.1f} %, "
-             f"mAP@0.5:0.95 {100 * m['map50_95']:.1f} %, mask IoU mean {100 * m['mask_iou_mean']:.1f} %"
-             f"{' (second-stage verifier on)' if m.get('verified') else ''}"]
+             f"mAP@0.5:0.95 {100 * m['map50_95']:.1f} %, mask IoU mean {100 * m['mask_iou_mean']:.1f} %, {fp}{verifier}"]
     ce = m.get("centre_error_mm", {})
     if ce.get("found"):
         rows[-1] += (f"; box centre error {ce['median']:.2f} mm median, {ce['p90']:.2f} mm p90 "
