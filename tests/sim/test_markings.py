@@ -117,3 +117,14 @@ def test_cli_inspect_nuisances(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith("error: ") and word in err and len(err.strip().splitlines()) == 1
         assert not (tmp_path / "x").exists()
+
+
+def test_a_big_part_gets_a_coarser_grid_not_an_error(monkeypatch):
+    from lmdrepair.sim import nuisance
+    from lmdrepair.sim.config import PartConfig
+
+    monkeypatch.setattr(nuisance, "MARKINGS_MAX_PX", 1_000_000)  # the rule, at a size the suite affords
+    big = Workpiece(PartConfig.model_validate({**preset_part("small").model_dump(), "radius_mm": 150.0,
+                                                "length_mm": 500.0, "defects": []}))
+    m = surface_markings(big, "stain", 1)
+    assert 0.5 <= m.px_per_mm < 6 and 0.8e6 < m.factor.size <= 1_000_000

@@ -742,7 +742,10 @@ def apply_nuisances(image: np.ndarray, px_per_mm: float, spec: NuisanceSpec | st
     return out.reshape(img.shape), records
 
 
-def surface_markings(part, spec: NuisanceSpec | str, seed: int | list[int], *, px_per_mm: float = 6.0,
+MARKINGS_MAX_PX = 16_000_000  # grid pixels of surface markings (64 MB as float32; 3.6 s for 9.5 Mpx)
+
+
+def surface_markings(part, spec: NuisanceSpec | str, seed: int | list[int], *, px_per_mm: float | None = None,
                      textures: str | Path | None = None):
     """Nuisances of ``spec`` painted on ``part`` itself, for the rendered camera to see.
 
@@ -753,10 +756,15 @@ def surface_markings(part, spec: NuisanceSpec | str, seed: int | list[int], *, p
     nothing was painted) for :class:`~lmdrepair.sim.appearance.SurfaceAppearance`. Marks change
     brightness, not colour; sound geometry keeps the shading of the map's light (70° elevation).
     Returns the markings; what was painted is in their ``records`` (boxes in grid px at ``px_per_mm``).
+    ``px_per_mm`` defaults to 6 (the thesis's map scale), less for parts whose surface would need more
+    than :data:`MARKINGS_MAX_PX` grid pixels.
     """
     from lmdrepair.sim.appearance import SurfaceMarkings
     from lmdrepair.sim.surface_map import render_surface_map
 
+    if px_per_mm is None:
+        area_mm2 = 2 * math.pi * part.radius_mm * part.length_mm
+        px_per_mm = max(0.5, min(6.0, math.floor(10 * math.sqrt(MARKINGS_MAX_PX / area_mm2)) / 10))
     if not (math.isfinite(px_per_mm) and 0.5 <= px_per_mm <= 20):
         raise ParameterError(f"markings px_per_mm must lie in 0.5..20, got {px_per_mm}")
     m = render_surface_map(part, px_per_mm, vary=False)
