@@ -50,9 +50,11 @@ def train_env() -> dict:
 
 
 def export(weights: Path) -> None:
-    if EXPORT.is_file():
-        return
+    """Export ``weights`` unless the export beside its copy is of these very weights."""
     pt = EXPORT.with_suffix(".pt")
+    if EXPORT.is_file() and pt.is_file() and pt.read_bytes() == weights.read_bytes():
+        return
+    EXPORT.unlink(missing_ok=True)
     shutil.copyfile(weights, pt)
     subprocess.run([str(TRAIN / "venv/bin/lmdrepair"), "detect", "export", str(pt), "--out", str(EXPORT),
                     "--sample-dir", str(DATA / "images/val"), "--n-samples", "48", "--card", "conf=0.25"],
