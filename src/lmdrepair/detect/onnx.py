@@ -427,10 +427,12 @@ class OnnxDetector:
 
         per_view = []
         for size, lr, ud in views:
+            if not (lr or ud):
+                per_view.append(self.predict_batch(imgs, conf, iou, max_det, size=size))
+                continue
             code = -1 if lr and ud else (1 if lr else 0)  # cv2.flip: 1 about the vertical axis, 0 the horizontal
-            src = [cv2.flip(im, code) for im in imgs] if lr or ud else imgs
-            out = self.predict_batch(src, conf, iou, max_det, size=size)
-            for im, d in zip(imgs, out):
+            out = self.predict_batch([cv2.flip(im, code) for im in imgs], conf, iou, max_det, size=size)
+            for im, d in zip(imgs, out):  # boxes back to the unflipped image
                 h, w = im.shape[:2]
                 x0, y0, x1, y1 = d.boxes.T
                 if lr:
