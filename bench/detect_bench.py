@@ -1,6 +1,7 @@
 """ONNX inference time of the detectors on one 2362×5120 stitched map (thesis case 1), 2 threads.
 
     python bench/detect_bench.py [--model neu-det] [--threads 2] [--repeat 3] [--tile N ...] [--overlap N]
+                                 [--tile-input N]
     python bench/detect_bench.py --wear [--repeat 3]
 
 ``--wear`` times what ``lmdrepair inspect localize`` runs: the wear model on a virtual-cell
@@ -14,7 +15,8 @@ predict` does after reading the file. Floor (issue 4): ≤ 2 s.
 
 ``--tile`` is in map pixels; each tile is letterboxed to the model size (224 for neu-det),
 so ``--tile 224`` runs at the native pixel scale the model was trained at and ``--tile 448``
-at half scale (4× fewer network pixels). Default: both. One JSON line per setting, with the
+at half scale (4× fewer network pixels); ``--tile-input`` runs the card's tile at another network
+input than the card's ``tile_imgsz`` (to time a setting before it goes into the card). Default: both. One JSON line per setting, with the
 median and all timings, the CPU seconds of each run (process time: unlike wall time it barely
 moves when another job shares the cores) and the load average before the first run. Quote the
 wall-time median only from a run whose ``idle`` is true (load average below half the cores), as
@@ -104,6 +106,7 @@ def main() -> None:
     ap.add_argument("--tile", type=int, nargs="*", default=None,
                     help="tile sizes, map px (default: the card's tile, imgsz and 2*imgsz)")
     ap.add_argument("--overlap", type=int, default=None)
+    ap.add_argument("--tile-input", type=int, default=None, help="network input of the card's tile (default: the card's)")
     ap.add_argument("--conf", type=float, default=0.25)
     ap.add_argument("--wear", action="store_true", help="time the localize path of the wear model instead")
     a = ap.parse_args()
@@ -115,6 +118,8 @@ def main() -> None:
     from lmdrepair.detect.tiling import predict_tiled, tile_grid
 
     det = registry.load(a.model, threads=a.threads)
+    if a.tile_input:
+        det.tile_imgsz = a.tile_input
     img = synthetic_map()
     for tile in a.tile or list(dict.fromkeys([det.tile, det.imgsz, 2 * det.imgsz])):
         overlap = (det.overlap if tile == det.tile else 32 if tile == det.imgsz else tile // 4) \

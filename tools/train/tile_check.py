@@ -1,13 +1,16 @@
 """Which tile size keeps a detector's accuracy on big images? NEU-DET validation images as 4×4 mosaics.
 
     .venv/bin/python tools/train/tile_check.py DATA_YAML [--model neu-det] [--split val]
+        [--settings TILE:INPUT:OVERLAP,...] [--cells 4] [--orders 1]
 
 A stitched map is far larger than a 200×200 NEU-DET image, so ``detect predict`` tiles it. Each
 mosaic (800×800 px, 16 validation images at their own pixel scale, boxes shifted with them) is run
 through :func:`lmdrepair.detect.tiling.predict_tiled` at each setting, and scored with the same
 COCO-style metrics as ``detect val``. Printed: one JSON line per setting (tile, network input,
 overlap, tiles per mosaic, mAP@0.5, mAP@0.5:0.95, per-class AP@0.5) plus single images as the
-reference. Validation data only: this picks the card's tile, so it must not see the test split.
+reference. ``--orders K`` builds the mosaics from K shuffles of the split, so that each image
+is seen at K places relative to the tile cuts (less noise from where the cuts happen to fall).
+Validation data only: this picks the card's tile, so it must not see the test split.
 """
 
 from __future__ import annotations
@@ -24,6 +27,10 @@ def main() -> None:
     ap.add_argument("--model", default="neu-det")
     ap.add_argument("--split", default="val")
     ap.add_argument("--iou", type=float, default=None)
+    ap.add_argument("--settings", default=None,
+                    help="comma-separated TILE:INPUT:OVERLAP (map px : network px : map px); default: four reference settings")
+    ap.add_argument("--cells", type=int, default=4, help="mosaic of CELLS x CELLS images")
+    ap.add_argument("--orders", type=int, default=1, help="shuffles of the split to build mosaics from")
     a = ap.parse_args()
 
     from lmdrepair.detect import registry
@@ -35,10 +42,12 @@ def main() -> None:
     anns, _ = load_ground_truth(a.data, a.split)
     det = registry.load(a.model, threads=2)
     iou = det.iou if a.iou is None else a.iou
-    order = np.random.default_rng(0).permutation(len(anns))
-    n, cell = 4, 200
+    rng = np.random.default_rng(0)
+    n, cell = a.cells, 200
+    starts = [(order, k) for order in (rng.permutation(len(anns)) for _ in range(a.orders))
+              for k in range(0, len(anns) - n * n + 1, n * n)]
     mosaics = []
-    for k in range(0, len(order) - n * n + 1, n * n):
+    for order, k in starts:
         img = np.zeros((n * cell, n * cell, 3), np.uint8)
         boxes, classes = [], []
         for j, i in enumerate(order[k:k + n * n]):
@@ -49,6 +58,8 @@ def main() -> None:
             classes.append(anns[i].classes)
         mosaics.append((img, np.concatenate(boxes), np.concatenate(classes)))
     settings = [(det.imgsz, det.imgsz, 32), (448, 448, 64), (640, 640, 64), (det.imgsz * 2, det.imgsz, det.imgsz // 2)]
+    if a.settings:
+        settings = [tuple(int(v) for v in item.split(":")) for item in a.settings.split(",")]
     tile0, input0, overlap0 = det.tile, det.tile_imgsz, det.overlap
     for tile, size, overlap in settings:
         det.tile, det.tile_imgsz, det.overlap = tile, size, overlap  # this setting as the card's
