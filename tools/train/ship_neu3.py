@@ -15,7 +15,7 @@ point, the choice, per-class best-F1 thresholds under the chosen views) and prin
 ``ship`` acts on that choice: when round 3 wins on validation it becomes ``neu-det.onnx`` with its card
 (the chosen IoU, views and per-class thresholds, the 640-px map tiles of round 1), the torch reference
 of ``tests/detect/data`` is redone, the card is validated once more as shipped, validation mosaics go
-through the map tiles (``tools/train/tile_check.py`` → ``eval/neu3-tiles.jsonl``), and the held-out test
+through the map tiles, 4×4 and map-sized 12×12 (``tools/train/tile_check.py`` → ``eval/neu3-tiles.jsonl``), and the held-out test
 split is evaluated ONCE (refused when ``eval/neu3-test/metrics.json`` exists). When round 1 wins
 nothing is shipped and the test split is not looked at. Runs in ``$TRAIN_DIR`` (default
 /work/lmdrepair-train) with this repository's ``.venv``.
@@ -141,8 +141,10 @@ def ship() -> None:
                     "--out", str(TRAIN / "eval/neu3-val")], check=True)
     # the map path keeps round 1's 640-px tiles: how round 3 does on validation mosaics through them
     with open(TRAIN / "eval/neu3-tiles.jsonl", "w") as fh:
-        subprocess.run([str(REPO / ".venv/bin/python"), str(REPO / "tools/train/tile_check.py"), str(DATA / "data.yaml")],
-                       stdout=fh, check=True)
+        tile_check = [str(REPO / ".venv/bin/python"), str(REPO / "tools/train/tile_check.py"), str(DATA / "data.yaml")]
+        subprocess.run(tile_check, stdout=fh, check=True)
+        # and on map-sized mosaics (2400 px, round 1: 55.3 % through the card's tiles)
+        subprocess.run(tile_check + ["--cells", "12", "--orders", "8", "--settings", "640:640:64"], stdout=fh, check=True)
     if not TEST_VOC.is_dir():
         sys.exit(f"{TEST_VOC}: the test split in NEU-DET layout is missing (tools/train/ship_neu2.sh makes it)")
     subprocess.run([lmd, "detect", "val", str(TEST_VOC), "--model", "neu-det", "--out", str(test_out)], check=True)

@@ -1,4 +1,4 @@
-"""Which tile size keeps a detector's accuracy on big images? NEU-DET validation images as 4×4 mosaics.
+"""Which tile size keeps a detector's accuracy on big images? NEU-DET validation images as mosaics (4×4 by default).
 
     .venv/bin/python tools/train/tile_check.py DATA_YAML [--model neu-det] [--split val]
         [--settings TILE:INPUT:OVERLAP,...] [--cells 4] [--orders 1]
