@@ -191,3 +191,72 @@ def test_small_image_runs_whole_and_mid_size_crops_are_padded_not_enlarged(data_
     want = big_tile.predict_batch([padded], conf=0.01, size=128)[0]
     np.testing.assert_allclose(got.boxes, np.clip(want.boxes, 0, [96, 100, 96, 100]))
     assert np.all(got.boxes[:, 2] <= 96) and np.all(got.boxes[:, 3] <= 100)
+
+
+def _with_member(data_dir, tmp_path, card, member="tiny_det.onnx"):
+    (tmp_path / "member.onnx").write_bytes((data_dir / member).read_bytes())
+    return _copy_with_card(data_dir, tmp_path, {"ensemble_models": ["member.onnx"], **card})
+
+
+def test_card_ensemble_pools_every_network_views(data_dir, tmp_path):
+    onnx, base = _with_member(data_dir, tmp_path, {"tta_sizes": [64], "tta_flip_lr": True})
+    det = OnnxDetector(onnx, threads=1)
+    assert [m.path.name for m in det.ensemble] == ["member.onnx"] and det.ensemble[0].names == det.names
+    img = read_image(data_dir / "sample.png")
+    (tmp_path / "alone").mkdir()
+    alone = OnnxDetector(_copy_with_card(data_dir, tmp_path / "alone", {"tta_sizes": [64], "tta_flip_lr": True})[0],
+                         threads=1)
+    # a member identical to the network adds only exact duplicates, which the pooled NMS removes
+    d, a = det.predict_whole([img], conf=0.01, iou=0.5)[0], alone.predict_whole([img], conf=0.01, iou=0.5)[0]
+    np.testing.assert_allclose(d.boxes, a.boxes)
+    np.testing.assert_allclose(d.scores, a.scores)
+    # a member that sees things elsewhere: its detections are pooled with the network's (each view once)
+    member = det.ensemble[0]
+    calls = []
+    plain_batch = member.predict_batch
+
+    def shifted(imgs, *args, **kw):
+        calls.append(len(imgs))
+        out = plain_batch(imgs, *args, **kw)
+        for o in out:
+            o.boxes = o.boxes + 5.0
+        return out
+
+    member.predict_batch = shifted
+    pooled = det.predict_whole([img], conf=0.01, iou=0.99, max_det=3000)[0]
+    assert calls == [1, 1]  # the card's two views, run by the member too
+    own = alone.predict_whole([img], conf=0.01, iou=0.99, max_det=3000)[0]
+    assert 1.8 * len(own) <= len(pooled) <= 2 * len(own) + 4
+    # the network's own detections are all still there, beside the member's
+    assert all(np.abs(pooled.boxes - b).max(axis=1).min() < 1e-4 for b in own.boxes)
+    # one view in the card: the member still runs (predict_image does not take the one-view shortcut)
+    (tmp_path / "one").mkdir()
+    onnx1, _ = _with_member(data_dir, tmp_path / "one", {})
+    one = OnnxDetector(onnx1, threads=1)
+    one.ensemble[0].predict_batch = shifted
+    calls.clear()
+    one.predict_image(img, conf=0.01, iou=0.99)
+    assert calls == [1]
+    # tiled maps run the primary network alone
+    from lmdrepair.detect.tiling import predict_tiled
+
+    big = np.tile(img, (3, 3, 1))
+    calls.clear()
+    np.testing.assert_allclose(predict_tiled(det, big, 64, 16, 0.05).boxes, predict_tiled(alone, big, 64, 16, 0.05).boxes)
+    assert calls == []
+
+
+@pytest.mark.parametrize("card,member,match", [
+    ({"ensemble_models": "member.onnx"}, "tiny_det.onnx", r"m\.json: ensemble_models must be a list"),
+    ({"ensemble_models": []}, "tiny_det.onnx", r"m\.json: ensemble_models must be a list"),
+    ({"ensemble_models": ["absent.onnx"]}, "tiny_det.onnx", r"absent\.onnx: no such model file"),
+    ({"ensemble_models": ["member.onnx"]}, "tiny_seg.onnx", r"member\.onnx: "),
+    ({"ensemble_models": ["member.onnx"]}, "not_detector.onnx", r"member\.onnx: "),
+])
+def test_card_ensemble_errors_name_the_file(data_dir, tmp_path, card, member, match):
+    from lmdrepair.errors import InputError
+
+    (tmp_path / "member.onnx").write_bytes((data_dir / member).read_bytes())
+    onnx, _ = _copy_with_card(data_dir, tmp_path, card)
+    with pytest.raises(InputError, match=match):
+        OnnxDetector(onnx, threads=1)

@@ -34,3 +34,10 @@ def test_matches_torch_reference(data_dir):
             np.testing.assert_allclose(d.boxes, exp["boxes"], atol=1.0)
             np.testing.assert_allclose(d.scores, exp["scores"], atol=0.01)
             assert d.classes.tolist() == exp["classes"]
+
+
+def test_shipped_ensemble_member_is_part_of_the_card():
+    det = registry.load("neu-det", threads=1)
+    assert [m.path.name for m in det.ensemble] == ["neu-det-member.onnx"]
+    assert det.ensemble[0].names == det.names and det.ensemble[0].imgsz == det.imgsz
+    assert "neu-det-member" not in registry.available() and "neu-det" in registry.available()

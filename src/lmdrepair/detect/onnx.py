@@ -298,6 +298,9 @@ class OnnxDetector:
             meta.get("tta_sizes"), meta.get("tta_flip_lr", False), meta.get("tta_flip_ud", False))
         # second-stage box check on surface maps (card key ``verifier``, lmdrepair.detect.verify)
         self.verifier = self._verifier(meta.get("verifier"), n)
+        # other networks whose views of whole images are pooled with this one's (card key
+        # ``ensemble_models``: ONNX files beside the card, same classes); tiled maps run this one alone
+        self.ensemble = self._ensemble(meta.get("ensemble_models"), n)
 
     def _verifier(self, spec, threads: int):
         if spec is None:
@@ -312,6 +315,22 @@ class OnnxDetector:
         from lmdrepair.detect.verify import BoxVerifier
 
         return BoxVerifier(card.parent / spec["model"], float(spec["min_prob"]), threads)
+
+    def _ensemble(self, files, threads: int) -> list["OnnxDetector"]:
+        if files is None:
+            return []
+        card = self.path.with_suffix(".json")
+        if not isinstance(files, list) or not files or not all(isinstance(f, str) and f for f in files):
+            raise InputError(f"{card}: ensemble_models must be a list of ONNX file names beside the card")
+        if self.nm:
+            raise InputError(f"{card}: ensemble_models is for detectors, not segmenters")
+        members = []
+        for f in files:
+            m = OnnxDetector(card.parent / f, names=self.names, imgsz=self.imgsz, threads=threads)
+            if m.nm or m.ensemble:
+                raise InputError(f"{m.path}: an ensemble member must be a plain detector (card {card})")
+            members.append(m)
+        return members
 
     def _tta(self, sizes, flip_lr, flip_ud) -> tuple[list[int], bool, bool]:
         card = self.path.with_suffix(".json")
@@ -414,33 +433,34 @@ class OnnxDetector:
 
         Each image is run at every size of ``tta_sizes`` (default: ``imgsz`` alone) and, with
         ``tta_flip_lr`` / ``tta_flip_ud``, mirrored left-right / upside down too (both: all four
-        mirrorings); the views' detections (mapped back to the image) are pooled and one class-aware
-        NMS at ``iou`` keeps the best. With one view this is :meth:`predict_batch`. (NEU-DET,
-        validation split: 224 + 192 px with left-right mirrors 74.4 % mAP@0.5 against 73.1 % for
-        one view; docs/models.md.)
+        mirrorings), by this network and each of the card's ``ensemble_models`` (the same views);
+        the views' detections (mapped back to the image) are pooled and one class-aware NMS at
+        ``iou`` keeps the best. With one view of one network this is :meth:`predict_batch`.
+        (NEU-DET, validation split: docs/models.md.)
         """
         views = [(size, lr, ud) for size in self.tta_sizes for lr in ((False, True) if self.tta_flip_lr else (False,))
                  for ud in ((False, True) if self.tta_flip_ud else (False,))]
-        if len(views) == 1:
+        if len(views) == 1 and not self.ensemble:
             return self.predict_batch(imgs, conf, iou, max_det, size=views[0][0])
         import cv2
 
         per_view = []
-        for size, lr, ud in views:
-            if not (lr or ud):
-                per_view.append(self.predict_batch(imgs, conf, iou, max_det, size=size))
-                continue
-            code = -1 if lr and ud else (1 if lr else 0)  # cv2.flip: 1 about the vertical axis, 0 the horizontal
-            out = self.predict_batch([cv2.flip(im, code) for im in imgs], conf, iou, max_det, size=size)
-            for im, d in zip(imgs, out):  # boxes back to the unflipped image
-                h, w = im.shape[:2]
-                x0, y0, x1, y1 = d.boxes.T
-                if lr:
-                    x0, x1 = w - x1, w - x0
-                if ud:
-                    y0, y1 = h - y1, h - y0
-                d.boxes = np.column_stack([x0, y0, x1, y1]).reshape(-1, 4)
-            per_view.append(out)
+        for net in [self, *self.ensemble]:
+            for size, lr, ud in views:
+                if not (lr or ud):
+                    per_view.append(net.predict_batch(imgs, conf, iou, max_det, size=size))
+                    continue
+                code = -1 if lr and ud else (1 if lr else 0)  # cv2.flip: 1 about the vertical axis, 0 the horizontal
+                out = net.predict_batch([cv2.flip(im, code) for im in imgs], conf, iou, max_det, size=size)
+                for im, d in zip(imgs, out):  # boxes back to the unflipped image
+                    h, w = im.shape[:2]
+                    x0, y0, x1, y1 = d.boxes.T
+                    if lr:
+                        x0, x1 = w - x1, w - x0
+                    if ud:
+                        y0, y1 = h - y1, h - y0
+                    d.boxes = np.column_stack([x0, y0, x1, y1]).reshape(-1, 4)
+                per_view.append(out)
         result = []
         for k in range(len(imgs)):
             ds = [v[k] for v in per_view]
@@ -455,6 +475,6 @@ class OnnxDetector:
                       keep_masks: bool = False) -> Detections:
         """Detect in one image, letterboxed whole (with the card's test-time augmentation, see
         :meth:`predict_whole`; :mod:`lmdrepair.detect.tiling` for big maps)."""
-        if keep_masks or len(self.tta_sizes) == 1 and not (self.tta_flip_lr or self.tta_flip_ud):
+        if keep_masks or len(self.tta_sizes) == 1 and not (self.tta_flip_lr or self.tta_flip_ud or self.ensemble):
             return self.predict_batch([img], conf, iou, max_det, keep_masks, size=self.tta_sizes[0])[0]
         return self.predict_whole([img], conf, iou, max_det)[0]

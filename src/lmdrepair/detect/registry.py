@@ -10,8 +10,8 @@ MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 
 def available() -> list[str]:
-    """Names of the shipped ONNX detectors, sorted (a card's second-stage ``*-verify.onnx`` is part of its model)."""
-    return sorted(p.stem for p in MODELS_DIR.glob("*.onnx") if not p.stem.endswith("-verify"))
+    """Names of the shipped ONNX detectors, sorted (a card's second-stage ``*-verify.onnx`` and ensemble ``*-member.onnx`` are parts of its model)."""
+    return sorted(p.stem for p in MODELS_DIR.glob("*.onnx") if not p.stem.endswith(("-verify", "-member")))
 
 
 def resolve(model: str | Path) -> Path:

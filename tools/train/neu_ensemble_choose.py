@@ -1,0 +1,49 @@
+"""NEU-DET round 1 + round 3 pooled: score ensemble operating points on VALIDATION only.
+
+    .venv/bin/python tools/train/neu_ensemble_choose.py [--member exports/neu-det-r3.onnx] [--out eval/neu-ens-val.jsonl]
+
+The shipped primary network (round 1, ``src/lmdrepair/models/neu-det.onnx``) gets the round-3 export as
+its ensemble member (what the card key ``ensemble_models`` does) and six operating points are scored on
+the 325 validation images: one view, + left-right mirror, + 192 px, + upside-down, and NMS IoU 0.6 / 0.4
+with the left-right views. One JSON line per point (mAP@0.5, mAP@0.5:0.95, per-class best-F1
+thresholds). The card of 2026-12-15 took the best point; the test split is not read here.
+Paths are relative to ``$TRAIN_DIR`` (default /work/lmdrepair-train).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+TRAIN = Path(os.environ.get("TRAIN_DIR", "/work/lmdrepair-train"))
+POINTS = [([224], False, False, 0.5), ([224], True, False, 0.5), ([224, 192], True, False, 0.5),
+          ([224], True, True, 0.5), ([224], True, False, 0.6), ([224], True, False, 0.4)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--member", type=Path, default=TRAIN / "exports/neu-det-r3.onnx")
+    ap.add_argument("--out", type=Path, default=TRAIN / "eval/neu-ens-val.jsonl")
+    a = ap.parse_args()
+
+    from lmdrepair.detect.onnx import OnnxDetector
+    from lmdrepair.detect.val import validate
+
+    primary = OnnxDetector(REPO / "src/lmdrepair/models/neu-det.onnx")
+    primary.ensemble = [OnnxDetector(a.member, names=primary.names, imgsz=primary.imgsz)]
+    with open(a.out, "w") as fh:
+        for sizes, lr, ud, iou in POINTS:
+            primary.tta_sizes, primary.tta_flip_lr, primary.tta_flip_ud = sizes, lr, ud
+            m = validate(primary, TRAIN / "data/neu-det", None, "val", 0.25, iou)
+            line = json.dumps({"sizes": sizes, "lr": lr, "ud": ud, "iou": iou, "map50": round(m["map50"], 5),
+                               "map50_95": round(m["map50_95"], 5),
+                               "class_conf": {n: round(c["best_f1_conf"], 3) for n, c in m["per_class"].items()}})
+            print(line, flush=True)
+            fh.write(line + "\n")
+
+
+if __name__ == "__main__":
+    main()
