@@ -252,6 +252,7 @@ def test_card_ensemble_pools_every_network_views(data_dir, tmp_path):
     ({"ensemble_models": ["absent.onnx"]}, "tiny_det.onnx", r"absent\.onnx: no such model file"),
     ({"ensemble_models": ["member.onnx"]}, "tiny_seg.onnx", r"member\.onnx: "),
     ({"ensemble_models": ["member.onnx"]}, "not_detector.onnx", r"member\.onnx: "),
+    ({"ensemble_models": ["m.onnx"]}, "tiny_det.onnx", r"m\.onnx: an ensemble member must be a plain detector"),
 ])
 def test_card_ensemble_errors_name_the_file(data_dir, tmp_path, card, member, match):
     from lmdrepair.errors import InputError

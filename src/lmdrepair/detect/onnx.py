@@ -237,11 +237,12 @@ class OnnxDetector:
 
     ``names``/``imgsz``/``task`` come from the arguments, else ``<model>.json`` beside the
     file, else the ONNX metadata that ultralytics writes. ``threads``: intra-op threads
-    (default: ``LMD_THREADS`` or 2).
+    (default: ``LMD_THREADS`` or 2). ``member``: opened as another card's ``ensemble_models``
+    entry (its own card, if any, may not list members).
     """
 
     def __init__(self, path: str | Path, names: list[str] | None = None, imgsz: int | None = None,
-                 task: str | None = None, threads: int | None = None):
+                 task: str | None = None, threads: int | None = None, *, member: bool = False):
         self.path = Path(path)
         n = default_threads(threads)
         self.session = cpu_session(self.path, n)
@@ -300,7 +301,9 @@ class OnnxDetector:
         self.verifier = self._verifier(meta.get("verifier"), n)
         # other networks whose views of whole images are pooled with this one's (card key
         # ``ensemble_models``: ONNX files beside the card, same classes); tiled maps run this one alone
-        self.ensemble = self._ensemble(meta.get("ensemble_models"), n)
+        if member and meta.get("ensemble_models") is not None:  # also keeps a card from listing itself
+            raise InputError(f"{self.path}: an ensemble member must be a plain detector, not an ensemble")
+        self.ensemble = [] if member else self._ensemble(meta.get("ensemble_models"), n)
 
     def _verifier(self, spec, threads: int):
         if spec is None:
@@ -326,9 +329,9 @@ class OnnxDetector:
             raise InputError(f"{card}: ensemble_models is for detectors, not segmenters")
         members = []
         for f in files:
-            m = OnnxDetector(card.parent / f, names=self.names, imgsz=self.imgsz, threads=threads)
-            if m.nm or m.ensemble:
-                raise InputError(f"{m.path}: an ensemble member must be a plain detector (card {card})")
+            m = OnnxDetector(card.parent / f, names=self.names, imgsz=self.imgsz, threads=threads, member=True)
+            if m.nm:
+                raise InputError(f"{m.path}: an ensemble member must be a plain detector, not a segmenter")
             members.append(m)
         return members
 
