@@ -4,7 +4,8 @@
         [--settings TILE:INPUT:OVERLAP,...] [--cells 4] [--orders 1]
 
 A stitched map is far larger than a 200×200 NEU-DET image, so ``detect predict`` tiles it. Each
-mosaic (800×800 px, 16 validation images at their own pixel scale, boxes shifted with them) is run
+mosaic (``--cells`` × ``--cells`` validation images of 200 px, 800×800 px by default, each at its own pixel scale,
+boxes shifted with them) is run
 through :func:`lmdrepair.detect.tiling.predict_tiled` at each setting, and scored with the same
 COCO-style metrics as ``detect val``. Printed: one JSON line per setting (tile, network input,
 overlap, tiles per mosaic, mAP@0.5, mAP@0.5:0.95, per-class AP@0.5) plus single images as the
