@@ -49,14 +49,14 @@ def train_env() -> dict:
     return {**os.environ, "YOLO_CONFIG_DIR": str(TRAIN / "yolo-config"), "LMD_TRAIN_THREADS": "2"}
 
 
-def export(weights: Path) -> None:
-    """Export ``weights`` unless the export beside its copy is of these very weights."""
-    pt = EXPORT.with_suffix(".pt")
-    if EXPORT.is_file() and pt.is_file() and pt.read_bytes() == weights.read_bytes():
+def export(weights: Path, out: Path = EXPORT) -> None:
+    """Export ``weights`` to ``out`` unless the export beside its copy is of these very weights."""
+    pt = out.with_suffix(".pt")
+    if out.is_file() and pt.is_file() and pt.read_bytes() == weights.read_bytes():
         return
-    EXPORT.unlink(missing_ok=True)
+    out.unlink(missing_ok=True)
     shutil.copyfile(weights, pt)
-    subprocess.run([str(TRAIN / "venv/bin/lmdrepair"), "detect", "export", str(pt), "--out", str(EXPORT),
+    subprocess.run([str(TRAIN / "venv/bin/lmdrepair"), "detect", "export", str(pt), "--out", str(out),
                     "--sample-dir", str(DATA / "images/val"), "--n-samples", "48", "--card", "conf=0.25"],
                    cwd=TRAIN, env=train_env(), check=True)
 

@@ -1,0 +1,63 @@
+"""NEU-DET round 4 (tools/train/train_neu4.sh, refit on train + val): ship it by a rule fixed before it finished.
+
+    python tools/train/ship_neu4.py [--weights runs/neu4/weights/last.pt]
+
+Round 4 trains on the validation images too, so nothing can be chosen with it on validation. The rule,
+written on 2026-12-15 before round 4 had trained: its ``last.pt`` (the schedule, 300 epochs, fixed in
+advance) replaces round 3 as the card's ensemble member (``neu-det-member.onnx``), with the card's
+operating point as validation chose it for round 1 + round 3 (views, NMS IoU, per-class thresholds).
+Then the held-out test split is evaluated ONCE (refused when ``eval/neu4-test/metrics.json`` exists)
+and ``tests/detect`` run. The export is checked against torch on 48 test-free images (validation ones,
+now training images: the check compares the two runtimes, not accuracy). Runs in ``$TRAIN_DIR``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ship_neu3 import MODEL, REPO, TEST_VOC, TRAIN, export  # noqa: E402
+
+EXPORT = TRAIN / "exports/neu-det-r4.onnx"
+MEMBER = MODEL.with_name("neu-det-member.onnx")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--weights", type=Path, default=TRAIN / "runs/neu4/weights/last.pt")
+    a = ap.parse_args()
+    test_out = TRAIN / "eval/neu4-test"
+    if (test_out / "metrics.json").is_file():
+        sys.exit(f"{test_out}/metrics.json exists: the test split was already looked at for round 4")
+    rows = (a.weights.parents[1] / "results.csv").read_text().strip().splitlines()
+    if len(rows) - 1 < 300:
+        sys.exit(f"{a.weights}: round 4 has {len(rows) - 1} of its 300 epochs; resume train_neu4.sh first")
+    export(a.weights, EXPORT)
+    card_path = MODEL.with_suffix(".json")
+    card = json.loads(card_path.read_text())
+    r4 = json.loads(EXPORT.with_suffix(".json").read_text())
+    im = r4["export_check"]["images"]
+    card["ensemble_member_training"] = {
+        "run": "round 4 (tools/train/train_neu4.sh): round 3's recipe refitted on train + val (1,459 images), "
+               "yolo11n.yaml from scratch, 300 epochs fixed in advance, flipud 0.5, imgsz 224, batch 16, seed 0; last.pt",
+        "checkpoint": r4["checkpoint"],
+        "export_check": f"{len(im)} images, ONNX vs torch: max box diff {max(i['max_box_px'] for i in im):.4f} px, "
+                        f"max score diff {max(i['max_score'] for i in im):.5f}, unmatched {sum(i['unmatched'] for i in im)}"}
+    card["operating_point_chosen_on"] += ("; since round 4 the member is round 4 (train + val refit), "
+                                          "at that same operating point (a rule fixed before it trained)")
+    card["test_split_evaluations"] = ("6 that we know of: the 5 before (see docs/models.md) and round 1 + round 4 once, "
+                                      "after its rule was fixed")
+    shutil.copyfile(EXPORT, MEMBER)
+    card_path.write_text(json.dumps(card, indent=1) + "\n")
+    lmd = str(REPO / ".venv/bin/lmdrepair")
+    subprocess.run([lmd, "detect", "val", str(TEST_VOC), "--model", "neu-det", "--out", str(test_out)], check=True)
+    subprocess.run([str(REPO / ".venv/bin/python"), "-m", "pytest", "tests/detect", "-q"], cwd=REPO, check=True)
+
+
+if __name__ == "__main__":
+    main()
