@@ -14,11 +14,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
+import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
-TRAIN = Path(os.environ.get("TRAIN_DIR", "/work/lmdrepair-train"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from ship_neu3 import MODEL, TRAIN, score  # noqa: E402
+
 POINTS = [([224], False, False, 0.5), ([224], True, False, 0.5), ([224, 192], True, False, 0.5),
           ([224], True, True, 0.5), ([224], True, False, 0.6), ([224], True, False, 0.4)]
 
@@ -30,19 +31,14 @@ def main() -> None:
     a = ap.parse_args()
 
     from lmdrepair.detect.onnx import OnnxDetector
-    from lmdrepair.detect.val import validate
 
-    primary = OnnxDetector(REPO / "src/lmdrepair/models/neu-det.onnx")
-    primary.ensemble = [OnnxDetector(a.member, names=primary.names, imgsz=primary.imgsz)]
-    with open(a.out, "w") as fh:
-        for sizes, lr, ud, iou in POINTS:
-            primary.tta_sizes, primary.tta_flip_lr, primary.tta_flip_ud = sizes, lr, ud
-            m = validate(primary, TRAIN / "data/neu-det", None, "val", 0.25, iou)
-            line = json.dumps({"sizes": sizes, "lr": lr, "ud": ud, "iou": iou, "map50": round(m["map50"], 5),
-                               "map50_95": round(m["map50_95"], 5),
-                               "class_conf": {n: round(c["best_f1_conf"], 3) for n, c in m["per_class"].items()}})
-            print(line, flush=True)
-            fh.write(line + "\n")
+    primary = OnnxDetector(MODEL)
+    primary.ensemble = [OnnxDetector(a.member, names=primary.names, imgsz=primary.imgsz, member=True)]
+    lines = []
+    for sizes, lr, ud, iou in POINTS:
+        lines.append(json.dumps(score(primary, iou, sizes, lr, ud)))
+        print(lines[-1], flush=True)
+    a.out.write_text("\n".join(lines) + "\n")  # whole, once every point is scored
 
 
 if __name__ == "__main__":

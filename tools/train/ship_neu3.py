@@ -61,6 +61,13 @@ def export(weights: Path, out: Path = EXPORT) -> None:
                    cwd=TRAIN, env=train_env(), check=True)
 
 
+def export_check_summary(export_card: dict) -> str:
+    """One line of an export card's ONNX-vs-torch check (``detect export`` writes it per image)."""
+    im = export_card["export_check"]["images"]
+    return (f"{len(im)} images, ONNX vs torch: max box diff {max(i['max_box_px'] for i in im):.4f} px, "
+            f"max score diff {max(i['max_score'] for i in im):.5f}, unmatched {sum(i['unmatched'] for i in im)}")
+
+
 def score(det, iou: float, sizes: list[int], lr: bool, ud: bool) -> dict:
     """Validation metrics of ``det`` at one operating point (the point is set on the detector)."""
     from lmdrepair.detect.val import validate

@@ -14,6 +14,7 @@ now training images: the check compares the two runtimes, not accuracy). Runs in
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import shutil
 import subprocess
@@ -21,7 +22,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ship_neu3 import MODEL, REPO, TEST_VOC, TRAIN, export  # noqa: E402
+from ship_neu3 import MODEL, REPO, TEST_VOC, TRAIN, export, export_check_summary  # noqa: E402
 
 EXPORT = TRAIN / "exports/neu-det-r4.onnx"
 MEMBER = MODEL.with_name("neu-det-member.onnx")
@@ -34,20 +35,20 @@ def main() -> None:
     test_out = TRAIN / "eval/neu4-test"
     if (test_out / "metrics.json").is_file():
         sys.exit(f"{test_out}/metrics.json exists: the test split was already looked at for round 4")
-    rows = (a.weights.parents[1] / "results.csv").read_text().strip().splitlines()
-    if len(rows) - 1 < 300:
-        sys.exit(f"{a.weights}: round 4 has {len(rows) - 1} of its 300 epochs; resume train_neu4.sh first")
+    rows = list(csv.DictReader(open(a.weights.parents[1] / "results.csv")))
+    if not rows or int(rows[-1]["epoch"]) < 300:
+        sys.exit(f"{a.weights}: round 4 has {len(rows)} of its 300 epochs; resume train_neu4.sh first")
+    # "time" restarts at each resume: the wall time is the sum of each session's last value
+    secs = [float(r["time"]) for r in rows]
+    hours = sum(t for t, nxt in zip(secs, secs[1:] + [0.0]) if nxt < t) / 3600
     export(a.weights, EXPORT)
     card_path = MODEL.with_suffix(".json")
     card = json.loads(card_path.read_text())
     r4 = json.loads(EXPORT.with_suffix(".json").read_text())
-    im = r4["export_check"]["images"]
     card["ensemble_member_training"] = {
         "run": "round 4 (tools/train/train_neu4.sh): round 3's recipe refitted on train + val (1,459 images), "
                "yolo11n.yaml from scratch, 300 epochs fixed in advance, flipud 0.5, imgsz 224, batch 16, seed 0; last.pt",
-        "checkpoint": r4["checkpoint"],
-        "export_check": f"{len(im)} images, ONNX vs torch: max box diff {max(i['max_box_px'] for i in im):.4f} px, "
-                        f"max score diff {max(i['max_score'] for i in im):.5f}, unmatched {sum(i['unmatched'] for i in im)}"}
+        "wall_time_h": round(hours, 2), "checkpoint": r4["checkpoint"], "export_check": export_check_summary(r4)}
     card["operating_point_chosen_on"] += ("; since round 4 the member is round 4 (train + val refit), "
                                           "at that same operating point (a rule fixed before it trained)")
     card["test_split_evaluations"] = ("6 that we know of: the 5 before (see docs/models.md) and round 1 + round 4 once, "

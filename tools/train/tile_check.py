@@ -41,6 +41,8 @@ def main() -> None:
     from lmdrepair.detect.val import load_ground_truth
 
     anns, _ = load_ground_truth(a.data, a.split)
+    if a.cells < 1 or a.orders < 1 or a.cells ** 2 > len(anns):
+        ap.error(f"--cells {a.cells} / --orders {a.orders}: need >= 1 each and cells² <= {len(anns)} images")
     det = registry.load(a.model, threads=2)
     iou = det.iou if a.iou is None else a.iou
     rng = np.random.default_rng(0)
@@ -60,7 +62,12 @@ def main() -> None:
         mosaics.append((img, np.concatenate(boxes), np.concatenate(classes)))
     settings = [(det.imgsz, det.imgsz, 32), (448, 448, 64), (640, 640, 64), (det.imgsz * 2, det.imgsz, det.imgsz // 2)]
     if a.settings:
-        settings = [tuple(int(v) for v in item.split(":")) for item in a.settings.split(",")]
+        try:
+            settings = [tuple(int(v) for v in item.split(":")) for item in a.settings.split(",")]
+        except ValueError:
+            settings = []
+        if not settings or any(len(t) != 3 for t in settings):
+            ap.error(f"--settings {a.settings!r}: expected TILE:INPUT:OVERLAP[,TILE:INPUT:OVERLAP...] in px")
     tile0, input0, overlap0 = det.tile, det.tile_imgsz, det.overlap
     for tile, size, overlap in settings:
         det.tile, det.tile_imgsz, det.overlap = tile, size, overlap  # this setting as the card's
