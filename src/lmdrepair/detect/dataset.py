@@ -59,6 +59,17 @@ def list_images(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
 
 
+def _layout_images(src: Path, layout: str) -> list[Path]:
+    """The images of ``src/images``; an :class:`InputError` naming ``layout`` when there are none."""
+    img_dir = src / "images"
+    if not img_dir.is_dir():
+        raise InputError(f"{img_dir}: no images folder (expected {layout})")
+    images = list_images(img_dir)
+    if not images:
+        raise InputError(f"{img_dir}: no images")
+    return images
+
+
 def read_voc(xml_path: str | Path, classes: Sequence[str]) -> tuple[int, int, np.ndarray, np.ndarray]:
     """Parse a Pascal VOC file.
 
@@ -106,12 +117,8 @@ def load_voc_folder(src: str | Path, classes: Sequence[str] | None = None) -> tu
     else to the sorted set of names in the XML files. Boxes are clipped to the image.
     """
     src = Path(src)
-    img_dir, ann_dir = src / "images", src / "annotations"
-    if not img_dir.is_dir():
-        raise InputError(f"{img_dir}: no images folder (expected NEU-DET layout images/ + annotations/)")
-    images = list_images(img_dir)
-    if not images:
-        raise InputError(f"{img_dir}: no images")
+    ann_dir = src / "annotations"
+    images = _layout_images(src, "NEU-DET layout images/ + annotations/")
     missing = [p for p in images if not (ann_dir / f"{p.stem}.xml").is_file()]
     if missing:
         more = f" and {len(missing) - 1} more" if len(missing) > 1 else ""
@@ -322,12 +329,8 @@ def load_mask_folder(
     from lmdrepair.detect.imageio import read_image
 
     src = Path(src)
-    img_dir, mask_dir = src / "images", src / "masks"
-    if not img_dir.is_dir():
-        raise InputError(f"{img_dir}: no images folder (expected images/ + masks/)")
-    images = list_images(img_dir)
-    if not images:
-        raise InputError(f"{img_dir}: no images")
+    mask_dir = src / "masks"
+    images = _layout_images(src, "images/ + masks/")
     anns, pixels = [], {}
     for p in images:
         mpath = mask_dir / f"{p.stem}.png"

@@ -252,19 +252,24 @@ def _runs(mask: np.ndarray) -> list[np.ndarray]:
     return np.split(idx, breaks)
 
 
+def _on_substrate(field: DamageField, lines_uv: list[np.ndarray], bottom_mm: float) -> PathSet:
+    """Polylines in (u, v) mm laid on the layer's substrate (heights and normals from ``field``)."""
+    if not lines_uv:
+        return PathSet.empty()
+    pts2 = np.concatenate(lines_uv)
+    h, nrm = field.substrate(pts2, bottom_mm)
+    ptr = np.concatenate([[0], np.cumsum([len(q) for q in lines_uv])])
+    paths = PathSet(np.column_stack([pts2, h]), nrm, ptr, np.full(len(lines_uv), np.nan))
+    # a contour vertex off the mesh (raster rounding at a mesh corner) is dropped
+    return paths.drop_points(~np.isfinite(h))
+
+
 def contour_paths(field: DamageField, raster: RegionRaster, bottom_mm: float, top_mm: float,
                   width_mm: float) -> PathSet:
     """Contour clads of one layer on its substrate, as a PathSet (clipper index -1)."""
     # traced pixel centres lie half a pixel further in than the threshold on average
     lines = contour_polylines(raster, top_mm, CONTOUR_OFFSET * width_mm - 0.5 * raster.res_mm)
-    if not lines:
-        return PathSet.empty()
-    pts2 = np.concatenate(lines)
-    h, n = field.substrate(pts2, bottom_mm)
-    ptr = np.concatenate([[0], np.cumsum([len(c) for c in lines])])
-    paths = PathSet(np.column_stack([pts2, h]), n, ptr, np.full(len(lines), np.nan))
-    # a contour vertex off the mesh (raster rounding at a mesh corner) is dropped
-    return paths.drop_points(~np.isfinite(h))
+    return _on_substrate(field, lines, bottom_mm)
 
 
 def trimmed_contour_paths(field: DamageField, raster: RegionRaster, bottom_mm: float, top_mm: float,
@@ -298,13 +303,7 @@ def trimmed_contour_paths(field: DamageField, raster: RegionRaster, bottom_mm: f
         for run in _runs(near):
             if len(run) >= 2:
                 pieces.append(dense[np.unique(np.concatenate([run[::step], run[-1:]]))])
-    if not pieces:
-        return PathSet.empty()
-    pts2 = np.concatenate(pieces)
-    h, nrm = field.substrate(pts2, bottom_mm)
-    ptr = np.concatenate([[0], np.cumsum([len(p) for p in pieces])])
-    paths = PathSet(np.column_stack([pts2, h]), nrm, ptr, np.full(len(pieces), np.nan))
-    return paths.drop_points(~np.isfinite(h))
+    return _on_substrate(field, pieces, bottom_mm)
 
 
 def _draw_paths(raster: RegionRaster, paths_uv: list[np.ndarray], wrap: bool) -> np.ndarray | None:

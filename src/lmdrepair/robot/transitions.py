@@ -128,6 +128,41 @@ def _travel_kinds(n: int) -> list[str]:
     return ["lift"] + ["travel"] * (n - 1) + ["above"]
 
 
+def _assemble(end: tuple | None, start: tuple | None, travel: tuple | None, n_axes: int
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """A transition's points in order: end + retract, the travel (lift … above) or, at the program's
+    start or end, the lone lift or above point, then approach + start.
+
+    ``end`` / ``start``: ``(surface xyz, offset xyz, safe xyz, wpr, joints)``, the pass's point, its
+    retract or approach point and the lift or above point, with the positioner's ``n_axes`` joint
+    values (deg), or None; ``travel``: ``(xyz (n+1, 3), wpr (n+1, 3), joints (n+1, n_axes))`` or None
+    (needs both ends). Returns ``xyz (m, 3)``, ``wpr (m, 3)``, ``joints (m, n_axes)`` and the kinds.
+    """
+    xyz, wpr, joints, kind = [], [], [], []
+
+    def put(p, w, j, k):
+        xyz.append(p)
+        wpr.append(w)
+        joints.append(np.broadcast_to(np.asarray(j, float), (n_axes,)))
+        kind.append(k)
+
+    if end is not None:
+        put(end[0], end[3], end[4], "end")
+        put(end[1], end[3], end[4], "retract")
+    if travel is not None:
+        for p, w, j, k in zip(*travel, _travel_kinds(len(travel[0]) - 1)):
+            put(p, w, j, k)
+    elif end is not None:
+        put(end[2], end[3], end[4], "lift")
+    elif start is not None:
+        put(start[2], start[3], start[4], "above")
+    if start is not None:
+        put(start[1], start[3], start[4], "approach")
+        put(start[0], start[3], start[4], "start")
+    return (np.array(xyz, float).reshape(-1, 3), np.array(wpr, float).reshape(-1, 3),
+            np.array(joints, float).reshape(-1, n_axes), tuple(kind))
+
+
 def build_transition(cell: Cell, r_part_mm: float, end: tuple, start: tuple, from_pass: int, to_pass: int,
                      top_end_mm: float, top_start_mm: float) -> Transition:
     """One transition from ``end`` to ``start``; each is ``(xyz (3,), wpr (3,), headstock_deg)`` or None.
@@ -137,25 +172,23 @@ def build_transition(cell: Cell, r_part_mm: float, end: tuple, start: tuple, fro
     """
     m = cell.motion
     r_safe = r_part_mm + m.clearance_mm
-    xyz, wpr, j1, kind = [], [], [], []
     min_clear = np.inf
     retract_ok = approach_ok = True
+    travel = None
     if end is not None:
         pe, we, je = np.asarray(end[0], float), np.asarray(end[1], float), float(end[2])
         ze = matrix_from_wpr(*we)[:, 2]
         pr = pe - m.retract_mm * ze
         retract_ok = _offset_ok(pe, pr, top_end_mm)
         lift = _radial_to(pr, r_safe)
-        xyz += [pe, pr]
-        wpr += [we, we]
-        j1 += [je, je]
-        kind += ["end", "retract"]
+        end = (pe, pr, lift, we, je)
     if start is not None:
         ps, ws, js = np.asarray(start[0], float), np.asarray(start[1], float), float(start[2])
         zs = matrix_from_wpr(*ws)[:, 2]
         pa = ps - m.approach_mm * zs
         approach_ok = _offset_ok(ps, pa, top_start_mm)
         above = _radial_to(pa, r_safe)
+        start = (ps, pa, above, ws, js)
     if end is not None and start is not None:
         # travel in the top frame: cylindrical interpolation, headstock linear
         a_top, b_top = _top(lift, je), _top(above, js)
@@ -177,27 +210,9 @@ def build_transition(cell: Cell, r_part_mm: float, end: tuple, start: tuple, fro
                                               rz_deg(js)[:3, :3] @ matrix_from_wpr(*ws)]))
         rw = Slerp([0.0, 1.0], rots)(t).as_matrix()
         ruf = np.swapaxes(rz_deg(jj)[:, :3, :3], -1, -2) @ rw
-        wt = wpr_from_matrix(ruf)
-        xyz += list(pts)
-        wpr += list(wt)
-        j1 += list(jj)
-        kind += _travel_kinds(n)
-    elif end is not None:
-        xyz.append(lift)
-        wpr.append(we)
-        j1.append(je)
-        kind.append("lift")
-    elif start is not None:
-        xyz.append(above)
-        wpr.append(ws)
-        j1.append(js)
-        kind.append("above")
-    if start is not None:
-        xyz += [pa, ps]
-        wpr += [ws, ws]
-        j1 += [js, js]
-        kind += ["approach", "start"]
-    xyz_a, wpr_a, j1_a = np.array(xyz), np.array(wpr), np.array(j1)
+        travel = (pts, wpr_from_matrix(ruf), jj[:, None])
+    xyz_a, wpr_a, joints, kind = _assemble(end, start, travel, 1)
+    j1_a = joints[:, 0]
     # clearance of the travel part: every linear part-frame segment from the first lift to the last above
     idx = [i for i, k in enumerate(kind) if k in ("lift", "travel", "above")]
     # both ways a controller may interpolate a travel move with the headstock turning: straight in the
@@ -218,7 +233,7 @@ def build_transition(cell: Cell, r_part_mm: float, end: tuple, start: tuple, fro
             if not (np.diff(r) > -1e-9).all():
                 retract_ok = approach_ok = False
     through = (min_clear < -1e-6) or not retract_ok or not approach_ok
-    return Transition(from_pass, to_pass, xyz_a, wpr_a, j1_a, tuple(kind), float(min_clear), retract_ok,
+    return Transition(from_pass, to_pass, xyz_a, wpr_a, j1_a, kind, float(min_clear), retract_ok,
                       approach_ok, bool(through))
 
 
@@ -270,8 +285,8 @@ def build_transition_sphere(cell: Cell, r_part_mm: float, end: tuple | None, sta
     """
     m = cell.motion
     r_safe = r_part_mm + m.clearance_mm
-    xyz, wpr, j1, j2, kind = [], [], [], [], []
     retract_ok = approach_ok = True
+    travel = None
 
     def motion(rot, tilt):
         return cell.part_motion(np.asarray(rot, float), np.asarray(tilt, float))
@@ -281,16 +296,13 @@ def build_transition_sphere(cell: Cell, r_part_mm: float, end: tuple | None, sta
         pr = pe - m.retract_mm * matrix_from_wpr(*we)[:, 2]
         retract_ok = _offset_ok_sphere(pe, pr, top_end_mm)
         lift = _radial_out(pr, r_safe)
-        xyz += [pe, pr]
-        wpr += [we, we]
-        j1 += [je, je]
-        j2 += [te, te]
-        kind += ["end", "retract"]
+        end = (pe, pr, lift, we, (je, te))
     if start is not None:
         ps, ws, js, ts = np.asarray(start[0], float), np.asarray(start[1], float), float(start[2]), float(start[3])
         pa = ps - m.approach_mm * matrix_from_wpr(*ws)[:, 2]
         approach_ok = _offset_ok_sphere(ps, pa, top_start_mm)
         above = _radial_out(pa, r_safe)
+        start = (ps, pa, above, ws, (js, ts))
     if end is not None and start is not None:
         Me, Ms = motion(je, te), motion(js, ts)
         qa, qb = Me[:3, :3] @ lift, Ms[:3, :3] @ above   # centre-relative, top frame
@@ -317,31 +329,9 @@ def build_transition_sphere(cell: Cell, r_part_mm: float, end: tuple | None, sta
             n *= 2
         rots = Rotation.from_matrix(np.stack([Me[:3, :3] @ matrix_from_wpr(*we), Ms[:3, :3] @ matrix_from_wpr(*ws)]))
         rw = Slerp([0.0, 1.0], rots)(t).as_matrix()
-        wt = wpr_from_matrix(np.swapaxes(Mt[:, :3, :3], -1, -2) @ rw)
-        xyz += list(pts)
-        wpr += list(wt)
-        j1 += list(jj)
-        j2 += list(tt)
-        kind += _travel_kinds(n)
-    elif end is not None:
-        xyz.append(lift)
-        wpr.append(we)
-        j1.append(je)
-        j2.append(te)
-        kind.append("lift")
-    elif start is not None:
-        xyz.append(above)
-        wpr.append(ws)
-        j1.append(js)
-        j2.append(ts)
-        kind.append("above")
-    if start is not None:
-        xyz += [pa, ps]
-        wpr += [ws, ws]
-        j1 += [js, js]
-        j2 += [ts, ts]
-        kind += ["approach", "start"]
-    xyz_a, wpr_a, j1_a, j2_a = np.array(xyz), np.array(wpr), np.array(j1), np.array(j2)
+        travel = (pts, wpr_from_matrix(np.swapaxes(Mt[:, :3, :3], -1, -2) @ rw), np.column_stack([jj, tt]))
+    xyz_a, wpr_a, joints, kind = _assemble(end, start, travel, 2)
+    j1_a, j2_a = joints[:, 0], joints[:, 1]
     idx = [i for i, k in enumerate(kind) if k in ("lift", "travel", "above")]
     min_clear = _sphere_travel_clearance(motion, xyz_a[idx], j1_a[idx], j2_a[idx]) - r_part_mm
     for k_from, k_to in (("retract", "lift"), ("above", "approach")):
@@ -352,7 +342,7 @@ def build_transition_sphere(cell: Cell, r_part_mm: float, end: tuple | None, sta
             if not (np.diff(r) > -1e-9).all():
                 retract_ok = approach_ok = False
     through = (min_clear < -1e-6) or not retract_ok or not approach_ok
-    return Transition(from_pass, to_pass, xyz_a, wpr_a, j1_a, tuple(kind), float(min_clear), retract_ok,
+    return Transition(from_pass, to_pass, xyz_a, wpr_a, j1_a, kind, float(min_clear), retract_ok,
                       approach_ok, bool(through), j2_a, "sphere")
 
 
@@ -405,7 +395,6 @@ def build_transition_plane(cell: Cell, z_part_mm: float, end: tuple | None, star
     """
     m = cell.motion
     z_safe = z_part_mm + m.clearance_mm
-    xyz, wpr, j1, j2, kind = [], [], [], [], []
     retract_ok = approach_ok = True
 
     def up_to(p):
@@ -420,26 +409,23 @@ def build_transition_plane(cell: Cell, z_part_mm: float, end: tuple | None, star
         pe, we, je, te = np.asarray(end[0], float), np.asarray(end[1], float), float(end[2]), float(end[3])
         pr = pe - m.retract_mm * matrix_from_wpr(*we)[:, 2]
         retract_ok = z_ok(pe, pr, top_end_mm)
-        xyz += [pe, pr, up_to(pr)]
-        wpr += [we, we, we]
-        j1 += [je] * 3
-        j2 += [te] * 3
-        kind += ["end", "retract", "lift"]
+        end = (pe, pr, up_to(pr), we, (je, te))
     if start is not None:
         ps, ws, js, ts = np.asarray(start[0], float), np.asarray(start[1], float), float(start[2]), float(start[3])
         pa = ps - m.approach_mm * matrix_from_wpr(*ws)[:, 2]
         approach_ok = z_ok(ps, pa, top_start_mm)
-        xyz += [up_to(pa), pa, ps]
-        wpr += [ws, ws, ws]
-        j1 += [js] * 3
-        j2 += [ts] * 3
-        kind += ["above", "approach", "start"]
-    xyz_a, wpr_a, j1_a, j2_a = np.array(xyz), np.array(wpr), np.array(j1), np.array(j2)
+        start = (ps, pa, up_to(pa), ws, (js, ts))
+    # the travel is one straight move on the safe plane: lift -> above, the positioner at rest
+    travel = None
+    if end is not None and start is not None:
+        travel = (np.stack([end[2], start[2]]), np.stack([end[3], start[3]]), np.array([end[4], start[4]], float))
+    xyz_a, wpr_a, joints, kind = _assemble(end, start, travel, 2)
+    j1_a, j2_a = joints[:, 0], joints[:, 1]
     idx = [i for i, k in enumerate(kind) if k in ("lift", "travel", "above")]
     min_clear = float(xyz_a[idx, 2].min()) - z_part_mm
     for k_from, k_to in (("retract", "lift"), ("approach", "above")):
         if k_from in kind and k_to in kind and not z_ok(xyz_a[kind.index(k_from)], xyz_a[kind.index(k_to)], -np.inf):
             retract_ok = approach_ok = False
     through = (min_clear < -1e-6) or not retract_ok or not approach_ok
-    return Transition(from_pass, to_pass, xyz_a, wpr_a, j1_a, tuple(kind), float(min_clear), retract_ok,
+    return Transition(from_pass, to_pass, xyz_a, wpr_a, j1_a, kind, float(min_clear), retract_ok,
                       approach_ok, bool(through), j2_a, "plane")
