@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -53,8 +54,13 @@ def main() -> None:
                                           "at that same operating point (a rule fixed before it trained)")
     card["test_split_evaluations"] = ("6 that we know of: the 5 before (see docs/models.md) and round 1 + round 4 once, "
                                       "after its rule was fixed")
-    shutil.copyfile(EXPORT, MEMBER)
-    card_path.write_text(json.dumps(card, indent=1) + "\n")
+    # member first, then the card, each whole or not at all (a copy beside it, then a rename)
+    tmp = MEMBER.with_name(MEMBER.name + ".tmp")
+    shutil.copyfile(EXPORT, tmp)
+    os.replace(tmp, MEMBER)
+    tmp = card_path.with_name(card_path.name + ".tmp")
+    tmp.write_text(json.dumps(card, indent=1) + "\n")
+    os.replace(tmp, card_path)
     lmd = str(REPO / ".venv/bin/lmdrepair")
     subprocess.run([lmd, "detect", "val", str(TEST_VOC), "--model", "neu-det", "--out", str(test_out)], check=True)
     subprocess.run([str(REPO / ".venv/bin/python"), "-m", "pytest", "tests/detect", "-q"], cwd=REPO, check=True)
