@@ -54,9 +54,9 @@ def validated(model, data: object, source: str, error: type[LmdError] = Paramete
     except ValidationError as exc:
         parts = []
         for err in exc.errors():
-            loc = ".".join(str(p) for p in err.get("loc", ())) or model.__name__
+            loc = ".".join(str(p) for p in err.get("loc", ()))
             msg = err.get("msg", "invalid").removeprefix("Value error, ")
             if err.get("type") == "extra_forbidden":
                 msg = "unknown field (misspelt?)"
-            parts.append(f"{loc}: {msg}")
+            parts.append(f"{loc}: {msg}" if loc else msg)   # a check across fields names its fields itself
         raise error(f"{source}: " + "; ".join(parts)) from None

@@ -73,3 +73,23 @@ def test_predict_cli_writes_json_and_png(tmp_path, data_dir, capsys):
     main(["detect", "predict", str(data_dir / "sample.png"), "--model", str(data_dir / "tiny_seg.onnx"),
           "--out", str(again), "--conf", "0.01"])
     assert (again / "sample.json").read_bytes() == (out / "sample.json").read_bytes()
+
+
+def test_a_damaged_png_gives_our_line_not_libpngs(tmp_path, capfd):
+    """libpng writes its complaint to file descriptor 2 itself; the command's one line carries it instead."""
+    import cv2
+
+    from lmdrepair.detect.imageio import read_image
+
+    img = (np.arange(200 * 300 * 3) % 251).astype(np.uint8).reshape(200, 300, 3)
+    data = bytearray(cv2.imencode(".png", img)[1].tobytes())
+    for i in range(len(data) // 2, len(data) // 2 + 100):
+        data[i] ^= 0x55
+    bad = tmp_path / "damaged.png"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(InputError, match=r"damaged.png: not a readable image \(libpng error: "):
+        read_image(bad)
+    assert capfd.readouterr().err == ""
+    good = tmp_path / "good.png"
+    good.write_bytes(cv2.imencode(".png", img)[1].tobytes())
+    assert np.array_equal(read_image(good), img)

@@ -190,3 +190,35 @@ def test_hand_eye_recovers_a_known_mounting_from_exact_and_noisy_stations():
     assert np.linalg.norm(he.T_tcp_camera[:3, 3] - X[:3, 3]) < 1.0
     with pytest.raises(InputError, match="orientations differ"):
         calibrate_hand_eye(np.array([A[0]] * 4), np.array([B[0]] * 4))
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"distortion": (1e308, 0.0, 0.0, 0.0, 0.0)}, "scale the image radius"),
+    ({"distortion": (-1e6, 0.0, 0.0, 0.0, 0.0)}, "scale the image radius"),
+    ({"distortion": (0.0, 0.0, 2.0, 0.0, 0.0)}, "tangential"),
+    ({"cx_px": -400.0}, "principal point"),
+    ({"cy_px": 1e9}, "principal point"),
+    ({"fy_px": 4914.0 * 10}, "far from square"),
+])
+def test_camera_numbers_no_camera_has_are_refused(change, match):
+    from lmdrepair.inspect.calibration import CameraCalibration
+
+    good = dict(image_width_px=1280, image_height_px=720, fx_px=4914.0, fy_px=4914.0, cx_px=639.5, cy_px=359.5,
+                distortion=(-0.3, 0.6, 0.0008, -0.0005, 0.0))
+    CameraCalibration(**good)
+    # a wide lens with strong barrel distortion and a k3 that runs away in the corners is still a camera
+    CameraCalibration(**{**good, "fx_px": 700.0, "fy_px": 700.0, "distortion": (-0.35, 0.2, 0.001, 0.0, -0.5)})
+    CameraCalibration(**{**good, "fx_px": 900.0, "fy_px": 900.0, "distortion": (0.1, -5.0, 0.0, 0.0, 50.0)})
+    with pytest.raises(InputError, match=match):
+        CameraCalibration(**{**good, **change})
+
+
+def test_a_sensor_kilometres_from_the_tcp_is_refused():
+    from lmdrepair.inspect.calibration import hand_eye_from_dict
+
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 60.0, -150.0]
+    hand_eye_from_dict({"T_tcp_camera_mm": T.tolist()})
+    T[2, 3] = -1e6
+    with pytest.raises(InputError, match="T_tcp_camera_mm: offset 1e\\+06 mm"):
+        hand_eye_from_dict({"T_tcp_camera_mm": T.tolist()})

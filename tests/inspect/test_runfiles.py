@@ -182,6 +182,23 @@ def test_tof_readings_and_tcp_log_files(tmp_path):
         log.interpolate(np.array([2.0]))
 
 
+def test_readings_without_an_echo_and_poses_beyond_any_cell(tmp_path):
+    head = "t_s,x_mm,y_mm,z_mm,w_deg,p_deg,r_deg,positioner_deg,distance_mm,valid\n"
+    (tmp_path / "t.csv").write_text(head + "0,100,0,0,90,0,-90,0,300,1\n0.1,100,0,1,90,0,-90,0,0,1\n"
+                                    "0.2,100,0,2,90,0,-90,0,-1e6,1\n")
+    r = read_tof_readings(tmp_path / "t.csv")
+    assert r.valid.tolist() == [True, False, False]     # a range of 0 or below is no echo: dropped, counted
+    for col, val, needle in (("z_mm", "1e308", "row 3: z_mm 1e\\+308 is beyond"), ("w_deg", "1e9", "w_deg"),
+                             ("positioner_deg", "1e9", "positioner_deg")):
+        row = dict(zip(head.strip().split(","), "0.1,100,0,1,90,0,-90,0,300,1".split(",")), **{col: val})
+        (tmp_path / "b.csv").write_text(head + "0,100,0,0,90,0,-90,0,300,1\n" + ",".join(row.values()) + "\n")
+        with pytest.raises(InputError, match=needle):
+            read_tof_readings(tmp_path / "b.csv")
+    (tmp_path / "a.csv").write_text("t_s,positioner_deg\n0,1\n0.1,1e9\n")
+    with pytest.raises(InputError, match="row 3: positioner_deg 1e\\+09 is beyond"):
+        read_angle_log(tmp_path / "a.csv")
+
+
 def test_angle_log_reader_checks_frames(tmp_path):
     (tmp_path / "a.csv").write_text("cycle,frame,t_s,positioner_deg\n0,0,0,1\n0,2,0.1,2\n")
     with pytest.raises(InputError, match="frame numbers must run"):

@@ -41,3 +41,20 @@ def test_optional_j2_column_and_extra_columns(tmp_path):
     assert t.j2_deg.tolist() == [12.5, 13.5] and t.n_paths == 1
     old = read_toolpaths_csv(_write(tmp_path, [(1, 1), (1, 0)]))   # written before j2 existed
     assert old.j2_deg.tolist() == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("row, needle", [
+    ("1.5,0,0.1,1,2,3,90,0,0,0,8,0,0,1", "row 3: layer must be a whole number"),
+    ("-1,0,0.1,1,2,3,90,0,0,0,8,0,0,1", "row 3: layer must be a whole number"),
+    ("1,0,0.1,1e9,2,3,90,0,0,0,8,0,0,1", "row 3: depth_mm, x_mm, y_mm, z_mm beyond"),
+    ("1,0,1e308,1,2,3,90,0,0,0,8,0,0,1", "row 3: depth_mm, x_mm, y_mm, z_mm beyond"),
+    ("1,0,0.1,1,2,3,1e9,0,0,0,8,0,0,1", "row 3: w_deg, p_deg, r_deg beyond"),
+    ("1,0,0.1,1,2,3,90,0,0,1e9,8,0,0,1", "row 3: j1_deg / j2_deg beyond"),
+    ("1,0,0.1,1,2,3,90,0,0,0,8,0,0,0", "row 3: the normal nx, ny, nz is not a unit vector"),
+    ("1,0,0.1,1,2,3,90,0,0,0,8,0,0,-90000", "row 3: the normal nx, ny, nz is not a unit vector"),
+])
+def test_rejects_values_no_cell_can_run(tmp_path, row, needle):
+    f = tmp_path / "toolpaths.csv"
+    f.write_text(HEAD + ROW.format(layer=1, code=1) + row + "\n")
+    with pytest.raises(InputError, match=needle):
+        read_toolpaths_csv(f)

@@ -44,6 +44,12 @@ def _expect_error(capsys, tmp_path, args, needle):
     (HEADER + "\n" + ROW.format(code=1, speed=10) + "\n" + ROW.format(code=0, speed=0) + "\n", "speed_mm_s"),
     (HEADER + "\n", "no processing points"),
     ("", "expected columns"),
+    # a headstock angle far past the cell's travel: refused before any transition is sampled (1e9 deg once
+    # asked for 2e8 travel points and 23 GB)
+    (HEADER + "\n" + ROW.format(code=1, speed=10) + "\n1,0,0.5,0.0,100.0,300.0,90.0,0.0,0.0,1e9,10,0,1,0\n",
+     "j1_deg / j2_deg beyond"),
+    (HEADER + "\n" + ROW.format(code=1, speed=10) + "\n1,0,0.5,0.0,100.0,300.0,90.0,0.0,0.0,5000,10,0,1,0\n",
+     "j1_deg 5000 is outside the positioner's range -3600..3600"),
 ])
 def test_bad_toolpaths(capsys, tmp_path, command, text, needle):
     p = _csv(tmp_path, text)
@@ -87,6 +93,8 @@ def test_cell_file_not_yaml(capsys, tmp_path):
     p = tmp_path / "cell.yaml"
     p.write_text("robot: [unclosed\n")
     _expect_error(capsys, tmp_path, ["robot", "check", str(_good_csv(tmp_path)), "--cell", str(p)], "cell.yaml")
+    p.write_text("")   # a truncated or forgotten file is not the shipped cell
+    _expect_error(capsys, tmp_path, ["robot", "check", str(_good_csv(tmp_path)), "--cell", str(p)], "empty file")
 
 
 def test_output_folder_holding_the_input(capsys, tmp_path):

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from lmdrepair.errors import InputError
+from lmdrepair.io.native import quiet_call, reason
 
 
 def image_size(path: str | Path) -> tuple[int, int] | None:
@@ -59,11 +60,11 @@ def read_image(path: str | Path, color: bool = True) -> np.ndarray:
     check_image_size(path)
     data = np.fromfile(path, np.uint8)
     try:
-        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+        img, said = quiet_call(cv2.imdecode, data, cv2.IMREAD_UNCHANGED)
     except cv2.error:
-        img = None
+        img, said = None, ""
     if img is None:
-        raise InputError(f"{path}: not a readable image")
+        raise InputError(f"{path}: not a readable image{reason(said)}")
     if img.size == 0 or img.shape[0] == 0 or img.shape[1] == 0:
         raise InputError(f"{path}: image has no pixels")
     if img.dtype == np.uint16:

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from lmdrepair.errors import InputError, ParameterError, validated
 from lmdrepair.io.figures import figure_png
@@ -80,6 +80,31 @@ class _CameraFile(_Model):
         if not all(math.isfinite(x) for x in v):
             raise ValueError("must be finite")
         return v
+
+    @model_validator(mode="after")
+    def _physical(self):
+        # Bounds no real lens and sensor come near, wide enough for an OpenCV fit whose k3 runs away
+        # in corners the board never reached: they refuse only numbers that cannot describe a camera.
+        w, h = self.image_width_px, self.image_height_px
+        if not (0 <= self.cx_px <= w and 0 <= self.cy_px <= h):
+            raise ValueError(f"principal point ({self.cx_px:g}, {self.cy_px:g}) px lies outside the "
+                             f"{w} x {h} px image")
+        if not 0.25 <= self.fx_px / self.fy_px <= 4:
+            raise ValueError(f"fx_px / fy_px = {self.fx_px / self.fy_px:.3g}: pixels that far from square")
+        k1, k2, p1, p2, k3 = self.distortion
+        if max(abs(p1), abs(p2)) > 1:
+            raise ValueError(f"distortion: tangential p1, p2 = {p1:g}, {p2:g}, beyond any lens (|p| <= 1)")
+        # the radial factor 1 + k1 r^2 + k2 r^4 + k3 r^6 over the image, out to its farthest corner
+        xs = (np.array([0.0, w - 1.0]) - self.cx_px) / self.fx_px
+        ys = (np.array([0.0, h - 1.0]) - self.cy_px) / self.fy_px
+        r2 = np.linspace(0.0, float(np.max(xs[:, None] ** 2 + ys[None, :] ** 2)), 256)
+        with np.errstate(over="ignore", invalid="ignore"):
+            factor = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+        if not (np.all(np.isfinite(factor)) and factor.min() > 0 and factor.max() < 100):
+            raise ValueError(f"distortion: k1, k2, k3 = {k1:g}, {k2:g}, {k3:g} scale the image radius by "
+                             f"{np.nanmin(factor):.3g}..{np.nanmax(factor):.3g} within the image (a lens: "
+                             "above 0, well under 100)")
+        return self
 
 
 @dataclass(frozen=True)
@@ -195,14 +220,20 @@ def read_camera_calibration(path: str | os.PathLike) -> CameraCalibration:
 
 
 # ------------------------------------------------------------------ hand-eye
+MAX_MOUNT_OFFSET_MM = 5000.0   # a camera or ToF sensor carried by the robot's tool, however long the bracket
 def _matrix(v, what: str) -> np.ndarray:
     T = np.asarray(v, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ParameterError(f"{what}: expected a finite 4x4 matrix")
     R = T[:3, :3]
-    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) \
-            or np.linalg.det(R) < 0:
+    with np.errstate(over="ignore", invalid="ignore"):   # a huge entry fails the test, quietly
+        rigid = np.allclose(T[3], [0, 0, 0, 1], atol=1e-9) and np.allclose(R.T @ R, np.eye(3), atol=1e-6) \
+            and np.linalg.det(R) >= 0
+    if not rigid:
         raise ParameterError(f"{what}: not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)")
+    if np.linalg.norm(T[:3, 3]) > MAX_MOUNT_OFFSET_MM:
+        raise ParameterError(f"{what}: offset {np.linalg.norm(T[:3, 3]):.4g} mm from the TCP; a sensor on the "
+                             f"tool is within {MAX_MOUNT_OFFSET_MM:g} mm")
     return T
 
 
@@ -428,7 +459,9 @@ def detect_chessboard(grey: np.ndarray, pattern: tuple[int, int], max_detect_px:
 def _read_grey(path: Path) -> np.ndarray | None:
     import cv2
 
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    from lmdrepair.io.native import quiet_call
+
+    img, _ = quiet_call(cv2.imread, str(path), cv2.IMREAD_GRAYSCALE)   # a damaged photo is listed, not shouted
     return img
 
 
@@ -583,12 +616,14 @@ def calibrate_hand_eye(T_base_tcp: np.ndarray, T_cam_board: np.ndarray, method: 
             continue
         X = np.eye(4)
         X[:3, :3], X[:3, 3] = R, t.ravel()
-        if not np.all(np.isfinite(X)) or abs(np.linalg.det(R) - 1) > 1e-3:
+        if not np.all(np.isfinite(X)) or abs(np.linalg.det(R) - 1) > 1e-3 \
+                or np.linalg.norm(X[:3, 3]) > MAX_MOUNT_OFFSET_MM:   # no camera on the tool that far away
             continue
         r_res, t_res = hand_eye_residuals(A, B, X)
         results[name] = {"X": X, "rotation_residual_deg": r_res, "translation_residual_mm": t_res}
     if not results:
-        raise InputError("calibrate-hand-eye: OpenCV's calibrateHandEye failed for every method")
+        raise InputError("calibrate-hand-eye: OpenCV's calibrateHandEye failed for every method, or put the camera "
+                         f"over {MAX_MOUNT_OFFSET_MM:g} mm from the TCP: do the poses and the images belong together?")
     best = min(results, key=lambda k: (results[k]["translation_residual_mm"], results[k]["rotation_residual_deg"]))
     r = results[best]
     he = HandEyeCalibration(r["X"], None, best, round(r["rotation_residual_deg"], 6),
@@ -621,6 +656,11 @@ def read_station_poses(path: str | os.PathLike, image_names: list[str]) -> np.nd
         raise InputError(f"{path}: a pose value is not a number") from None
     if not all(math.isfinite(v) for vv in vals.values() for v in vv):
         raise InputError(f"{path}: a pose value is not finite")
+    for i, vv in vals.items():
+        # beyond any robot's reach (100 m) or any angle a controller reports (+-360 deg)
+        if max(abs(v) for v in vv[:3]) > 1e5 or max(abs(v) for v in vv[3:]) > 360:
+            raise InputError(f"{path}: row {i + 2}: pose {', '.join(f'{v:g}' for v in vv)} is beyond +-1e5 mm / "
+                             "+-360 deg")
     if "image" in rows[0]:
         by_name = {Path(r["image"]).name: vals[i] for i, r in enumerate(rows)}
         missing = [n for n in image_names if n not in by_name]

@@ -52,6 +52,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from lmdrepair.errors import InputError, validated
 from lmdrepair.inspect.calibration import (CameraCalibration, HandEyeCalibration, _CameraFile, _HandEyeFile,
                                            hand_eye_from_dict)
+from lmdrepair.io.native import quiet_call, reason
 from lmdrepair.io.safeload import load_yaml_mapping
 
 RUN_FILE = "run.yaml"
@@ -192,6 +193,32 @@ def _floats(path: Path, cols: dict, name: str, allow_nan: bool = False) -> np.nd
     return a
 
 
+MAX_POSE_MM = 1e5
+"""Largest |x|, |y|, |z| of a logged TCP pose, mm (100 m: beyond any cell)."""
+MAX_AXIS_DEG = 1e5
+"""Largest |positioner_deg| of a log (a multi-turn axis)."""
+
+
+def _poses(path: Path, cols: dict) -> np.ndarray:
+    """The ``(N, 6)`` x y z W P R columns, each value one a robot can hold."""
+    pose = np.column_stack([_floats(path, cols, k) for k in POSE_COLUMNS])
+    for sl, limit, what in ((slice(0, 3), MAX_POSE_MM, "mm"), (slice(3, 6), 360.0, "deg")):
+        bad = np.abs(pose[:, sl]) > limit
+        if bad.any():
+            i, j = (int(v[0]) for v in np.nonzero(bad))
+            name = POSE_COLUMNS[sl][j]
+            raise InputError(f"{path}: row {i + 2}: {name} {pose[i, sl][j]:g} is beyond +-{limit:g} {what}")
+    return pose
+
+
+def _angles(path: Path, cols: dict, name: str = "positioner_deg") -> np.ndarray:
+    a = _floats(path, cols, name)
+    bad = np.flatnonzero(np.abs(a) > MAX_AXIS_DEG)
+    if len(bad):
+        raise InputError(f"{path}: row {int(bad[0]) + 2}: {name} {a[bad[0]]:g} is beyond +-{MAX_AXIS_DEG:g} deg")
+    return a
+
+
 def _ints(path: Path, cols: dict, name: str) -> np.ndarray:
     a = _floats(path, cols, name)
     if np.any(a != np.round(a)):
@@ -265,7 +292,7 @@ def read_angle_log(path: str | os.PathLike) -> AngleLog:
     path = Path(path)
     cols = _read_csv(path, ["t_s", "positioner_deg"], {"timestamp_s": "t_s", "angle_deg": "positioner_deg"})
     t = _floats(path, cols, "t_s")
-    a = _floats(path, cols, "positioner_deg")
+    a = _angles(path, cols)
     n = len(t)
     cyc = _ints(path, cols, "cycle") if "cycle" in cols else np.zeros(n, np.int64)
     frm = _ints(path, cols, "frame") if "frame" in cols else \
@@ -351,7 +378,7 @@ def read_tcp_log(path: str | os.PathLike) -> TcpPoseLog:
     cols = _read_csv(path, ["t_s"] + POSE_COLUMNS, {"timestamp_s": "t_s"})
     t = _floats(path, cols, "t_s")
     n = len(t)
-    pose = np.column_stack([_floats(path, cols, k) for k in POSE_COLUMNS])
+    pose = _poses(path, cols)
     cyc = _ints(path, cols, "cycle") if "cycle" in cols else np.zeros(n, np.int64)
     frm = _ints(path, cols, "frame") if "frame" in cols else \
         np.concatenate([np.arange(np.sum(cyc == c)) for c in np.unique(cyc)]).astype(np.int64)
@@ -416,9 +443,9 @@ def iter_frames(path: str | os.PathLike, grey: bool = True,
         if not files:
             raise InputError(f"{path}: no image files")
         for f in files:
-            img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+            img, said = quiet_call(cv2.imread, str(f), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
             if img is None:
-                raise InputError(f"{f}: not a readable image")
+                raise InputError(f"{f}: not a readable image{reason(said)}")
             yield check(img, f)
         return
     if not path.exists():
@@ -523,6 +550,7 @@ def read_inspection_run(folder: str | os.PathLike, check_frames: bool = True) ->
             raise InputError(f"{folder / TCP_FILE}: {len(tcp)} rows do not match the angle log's {len(angles)} "
                              f"(cycle, frame) rows")
     run = InspectionRun(folder, meta, angles, tcp)
+    run.calibration, run.hand_eye   # both checked now (a rigid mounting, a camera), not when first needed
     if check_frames:
         size = frame_size_of(meta)
         for c in meta.cycles:
@@ -602,8 +630,9 @@ def write_tof_readings(path: str | os.PathLike, r: ToFReadings) -> Path:
 
 def read_tof_readings(path: str | os.PathLike, require_poses: bool = True) -> ToFReadings:
     """Read ``tof.csv``: ``t_s``, ``distance_mm``, ``valid`` required, the TCP pose columns unless
-    ``require_poses`` is False (then they are read when all present). ``valid`` 1 with an empty
-    or non-finite distance counts as invalid."""
+    ``require_poses`` is False (then they are read when all present). ``valid`` 1 with an empty,
+    non-finite or non-positive distance counts as invalid; poses and angles beyond any cell
+    (:data:`MAX_POSE_MM`, 360 deg, :data:`MAX_AXIS_DEG`) are an error."""
     path = Path(path)
     req = ["t_s", "distance_mm", "valid"] + (POSE_COLUMNS if require_poses else [])
     cols = _read_csv(path, req, {"timestamp_s": "t_s"})
@@ -616,12 +645,13 @@ def read_tof_readings(path: str | os.PathLike, require_poses: bool = True) -> To
     v = _floats(path, cols, "valid")
     if not np.all(np.isin(v, (0.0, 1.0))):
         raise InputError(f"{path}: column valid must hold 0 or 1")
-    valid = (v == 1.0) & np.isfinite(dist)
+    with np.errstate(invalid="ignore"):
+        valid = (v == 1.0) & np.isfinite(dist) & (dist > 0)   # a range is positive: 0 or below is no echo
     pose = None
     if all(k in cols for k in POSE_COLUMNS):
-        pose = np.column_stack([_floats(path, cols, k) for k in POSE_COLUMNS])
+        pose = _poses(path, cols)
     seg = _ints(path, cols, "segment") if "segment" in cols else np.zeros(n, np.int64)
-    ang = _floats(path, cols, "positioner_deg") if "positioner_deg" in cols else np.full(n, np.nan)
+    ang = _angles(path, cols) if "positioner_deg" in cols else np.full(n, np.nan)
     return ToFReadings(t, seg, pose, ang, np.where(valid, dist, np.nan), valid)
 
 

@@ -45,12 +45,35 @@ class ToolpathTable:
         return len(self.ptr) - 1
 
 
+MAX_COORD_MM = 1e5
+"""Largest |x|, |y|, |z| a tool-path point may have, mm (100 m: beyond any cell)."""
+MAX_JOINT_DEG = 1e5
+"""Largest |j1|, |j2|, deg (a multi-turn axis; the robot check holds them to the cell's limits)."""
+
+
+def _check_ranges(path: Path, data: np.ndarray, has_j2: bool) -> None:
+    """Values no planner writes and no cell can run: one :class:`InputError` naming the first row."""
+    def first(bad: np.ndarray, what: str) -> None:
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"{path}: row {i + 2}: {what}")
+
+    layer = data[:, 0]
+    first((layer != np.round(layer)) | (layer < 0), "layer must be a whole number >= 0")
+    first((np.abs(data[:, 2:6]) > MAX_COORD_MM).any(axis=1), f"depth_mm, x_mm, y_mm, z_mm beyond +-{MAX_COORD_MM:g} mm")
+    first((np.abs(data[:, 6:9]) > 360.0).any(axis=1), "w_deg, p_deg, r_deg beyond +-360 deg")
+    joints = data[:, [9] + ([len(TOOLPATH_COLUMNS)] if has_j2 else [])]
+    first((np.abs(joints) > MAX_JOINT_DEG).any(axis=1), f"j1_deg / j2_deg beyond +-{MAX_JOINT_DEG:g} deg")
+    norm = np.linalg.norm(data[:, 11:14], axis=1)
+    first(np.abs(norm - 1) > 0.1, "the normal nx, ny, nz is not a unit vector")
+
+
 def read_toolpaths_csv(path: str | os.PathLike) -> ToolpathTable:
     """Read and check a ``toolpaths.csv``.
 
     Raises:
-        InputError: missing file, wrong columns, non-numeric or non-finite values,
-            or point codes that do not form start ... end paths.
+        InputError: missing file, wrong columns, non-numeric or non-finite values, values out of
+            range (:func:`_check_ranges`), or point codes that do not form start ... end paths.
     """
     path = Path(path)
     if not path.is_file():
@@ -71,6 +94,7 @@ def read_toolpaths_csv(path: str | os.PathLike) -> ToolpathTable:
     if not np.isfinite(data).all():
         raise InputError(f"{path}: row {int(np.flatnonzero(~np.isfinite(data).all(axis=1))[0]) + 2} "
                          "has NaN/inf")
+    _check_ranges(path, data, bool(extra))
     code = data[:, 1].astype(np.int8)
     starts, ends = np.flatnonzero(code == 1), np.flatnonzero(code == 0)
     if (len(starts) != len(ends) or not set(np.unique(code)) <= {0, 1, 2} or (starts > ends).any()

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from lmdrepair.errors import ParameterError, validated
+from lmdrepair.errors import InputError, ParameterError, validated
 from lmdrepair.geometry.frames import pose_from_xyzwpr
 from lmdrepair.io.safeload import load_yaml_mapping
 from lmdrepair.robot.kinematics import R1000IA80F, OPWRobot
@@ -282,7 +282,16 @@ def make_cell(values: dict, source: str = "cell") -> Cell:
 def load_cell(path: str | os.PathLike | None = None) -> Cell:
     """Read and validate a ``cell.yaml`` (``None``: the shipped default)."""
     path = Path(path) if path is not None else default_cell_path()
-    return make_cell(load_yaml_mapping(path, "cell file", empty_ok=True), str(path))
+    return make_cell(read_cell_mapping(path, "cell file"), str(path))
+
+
+def read_cell_mapping(path: Path, what: str) -> dict:
+    """A cell file's mapping. A file of comments only is the defaults on purpose; a file of zero
+    bytes (a failed copy, a truncated write) is refused rather than read as the shipped cell."""
+    if path.is_file() and not path.read_bytes().strip():
+        raise InputError(f"{path}: {what}: empty file (write a comment in it to mean all defaults, or leave "
+                         "the option out for the shipped cell)")
+    return load_yaml_mapping(path, what, empty_ok=True)
 
 
 def resolved_transforms(cell: Cell) -> dict:

@@ -95,6 +95,18 @@ def read_plan(toolpaths: str | os.PathLike, plan_json: str | os.PathLike | None 
         if cell.headstock.axes == 2:
             tilt = np.asarray(j2, dtype=float)
     rotation = table.j1_deg
+    if cell is not None:
+        # outside the positioner's travel no program can run the point, and a transition's step count
+        # (headstock swing / max_turn_step_deg) would grow without bound
+        hs = cell.headstock
+        for values, lo, hi, name in ((rotation, hs.lower_deg, hs.upper_deg, "j1_deg"),
+                                     (tilt, hs.tilt_lower_deg, hs.tilt_upper_deg, "j2_deg")):
+            if values is None:
+                continue
+            out = np.flatnonzero((values < lo - 1e-6) | (values > hi + 1e-6))
+            if len(out):
+                raise InputError(f"{toolpaths}: row {int(out[0]) + 2}: {name} {values[out[0]]:g} is outside the "
+                                 f"positioner's range {lo:g}..{hi:g} deg (cell headstock limits)")
     if plan_json is None and (toolpaths.parent / "plan.json").is_file():
         plan_json = toolpaths.parent / "plan.json"
     build_radius = None

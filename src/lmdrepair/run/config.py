@@ -153,10 +153,10 @@ def _merge(base: dict, over: dict) -> dict:
 
 def robot_cell_values(cell: CellConfig, cell_path: Path) -> dict:
     """The robot stage's cell: its file (or the shipped default) with ``robot.cell`` merged over it, validated."""
-    from lmdrepair.robot.cell import default_cell_path, make_cell
+    from lmdrepair.robot.cell import default_cell_path, make_cell, read_cell_mapping
 
     src = resolve(cell_path, cell.robot.cell_file) or default_cell_path()
-    base = load_yaml_mapping(src, "robot cell file", empty_ok=True)  # as lmdrepair.robot.cell.load_cell
+    base = read_cell_mapping(src, "robot cell file")  # as lmdrepair.robot.cell.load_cell
     values = _merge(base, cell.robot.cell)
     make_cell(values, f"{cell_path}: robot ({src.name} + robot.cell)")
     return values
