@@ -122,3 +122,22 @@ def test_wrong_cloud_is_refused(bend, tmp_path, capsys):
                  str(tmp_path / "o")]) == 2
     assert "scanned surface" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("column, value, needle", [("z_mm", "9e5", "lies off the scanned surface"),
+                                                    ("x_mm", "9e5", "outside the scan's")])
+def test_a_point_far_off_the_scan_is_refused_not_rasterised(bend, tmp_path, capsys, column, value, needle):
+    """One processing point 900 m away once had a bead rasterised all the way to it (1.8 GB, then a crash)."""
+    d, cloud = bend
+    lines = (d / "plan" / "toolpaths.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    row = lines[3].split(",")
+    row[head.index(column)] = value
+    bad = tmp_path / "far" / "toolpaths.csv"
+    bad.parent.mkdir()
+    bad.write_text("\n".join([lines[0], *lines[1:3], ",".join(row), *lines[4:]]) + "\n")
+    assert main(["sim", "clad", str(bad), "--cloud", str(cloud), "--plan", str(d / "plan" / "plan.json"),
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: toolpaths: row 4: ") and needle in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()

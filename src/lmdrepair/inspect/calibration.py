@@ -656,10 +656,13 @@ def read_station_poses(path: str | os.PathLike, image_names: list[str]) -> np.nd
         raise InputError(f"{path}: a pose value is not a number") from None
     if not all(math.isfinite(v) for vv in vals.values() for v in vv):
         raise InputError(f"{path}: a pose value is not finite")
+    from lmdrepair.io.limits import max_coord_mm
+
+    big = max_coord_mm()
     for i, vv in vals.items():
-        # beyond any robot's reach (100 m) or any angle a controller reports (+-360 deg)
-        if max(abs(v) for v in vv[:3]) > 1e5 or max(abs(v) for v in vv[3:]) > 360:
-            raise InputError(f"{path}: row {i + 2}: pose {', '.join(f'{v:g}' for v in vv)} is beyond +-1e5 mm / "
+        # beyond any robot's reach or any angle a controller reports
+        if max(abs(v) for v in vv[:3]) > big or max(abs(v) for v in vv[3:]) > 360:
+            raise InputError(f"{path}: row {i + 2}: pose {', '.join(f'{v:g}' for v in vv)} is beyond +-{big:g} mm / "
                              "+-360 deg")
     if "image" in rows[0]:
         by_name = {Path(r["image"]).name: vals[i] for i, r in enumerate(rows)}

@@ -132,6 +132,12 @@ class InspectionScanPlan:
         }
 
 
+MIN_TARGET_STEP_DEG = 0.01
+"""Finest angular interval of the robot targets, deg (36,001 targets a turn)."""
+MAX_CYCLES = 1000
+"""Most scan cycles along one part (over 100 m of part at the thesis's field of view)."""
+
+
 def plan_inspection(length_mm: float, radius_mm: float, calibration: CameraCalibration,
                     T_tcp_camera: np.ndarray, *, standoff_mm: float = 800.0, fps: float = 20.0,
                     arc_per_frame_mm: float = 1.35, target_step_deg: float = 10.0, overlap_mm: float = 0.0,
@@ -149,8 +155,9 @@ def plan_inspection(length_mm: float, radius_mm: float, calibration: CameraCalib
         raise ParameterError(f"plan-inspection: overlap_mm must be >= 0, got {overlap_mm}")
     if not (math.isfinite(settle_s) and settle_s >= 0):
         raise ParameterError(f"plan-inspection: settle_s must be >= 0, got {settle_s}")
-    if target_step_deg > 360:
-        raise ParameterError("plan-inspection: target_step_deg must be <= 360")
+    if not MIN_TARGET_STEP_DEG <= target_step_deg <= 360:
+        raise ParameterError(f"plan-inspection: target_step_deg must be {MIN_TARGET_STEP_DEG:g}..360, got "
+                             f"{target_step_deg:g}")
     T = np.asarray(T_tcp_camera, float)
     R_tc = T[:3, :3]
     # which image axis runs along the part axis (tool y while scanning)
@@ -165,6 +172,9 @@ def plan_inspection(length_mm: float, radius_mm: float, calibration: CameraCalib
                              f"field of view {fov_arc:.1f} mm: frames would leave gaps")
     step = fov_axial - overlap_mm
     ns = max(int(math.ceil((length_mm - overlap_mm) / step - 1e-9)), 1)
+    if ns > MAX_CYCLES:
+        raise ParameterError(f"plan-inspection: a {length_mm:g} mm part takes {ns} scan cycles of {step:.1f} mm; "
+                             f"at most {MAX_CYCLES} (check length_mm and the camera's field of view)")
     tcp_v, tcp_h, _ = camera_offsets(T)
     theta = np.arange(0.0, 360.0 + 1e-9, target_step_deg)
     if theta[-1] < 360.0 - 1e-9:

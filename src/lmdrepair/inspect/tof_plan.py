@@ -181,6 +181,18 @@ def _region_points(reg: Region, radius_mm: float, step_mm: float) -> tuple[np.nd
     return np.array(pts, float).reshape(-1, 2), pu, pz
 
 
+MAX_SCAN_LINES = 20_000
+"""Most scan lines in one ToF plan (a metre of region at a 0.05 mm step)."""
+
+
+def _line_count(reg: Region, step_mm: float) -> int:
+    """Scan lines :func:`_region_points` would trace over ``reg`` (0 for a malformed polygon: refused later)."""
+    P = np.asarray(reg.polygon_deg_mm, float)
+    if P.ndim != 2 or P.shape[0] < 1 or P.shape[1] < 2 or not np.all(np.isfinite(P[:, 1])):
+        return 0
+    return int(math.floor(float(np.ptp(P[:, 1])) / step_mm + 1e-9)) + 1
+
+
 def plan_tof(regions: list[Region], radius_mm: float, T_tcp_tof: np.ndarray, *, step_mm: float = 5.0,
              resolution_deg: float = 0.005, sampling_rate_hz: float = 200.0, standoff_mm: float = 300.0,
              link_speed_mm_s: float = 50.0, link_speed_deg_s: float = 30.0,
@@ -194,6 +206,12 @@ def plan_tof(regions: list[Region], radius_mm: float, T_tcp_tof: np.ndarray, *, 
                      link_speed_deg_s=link_speed_deg_s).items():
         if not (math.isfinite(v) and v > 0):
             raise ParameterError(f"plan-tof: {k} must be a positive number, got {v}")
+    # scan lines per region, counted before any is traced (a step of 1e-6 mm once meant 1e7 lines)
+    lines = [_line_count(reg, step_mm) for reg in regions]
+    if sum(lines) > MAX_SCAN_LINES:
+        raise ParameterError(f"plan-tof: step_mm {step_mm:g} gives {sum(lines):,} scan lines over the "
+                             f"{len(regions)} region(s); at most {MAX_SCAN_LINES:,} (a step finer than the ToF "
+                             "spot adds no data)")
     T = np.asarray(T_tcp_tof, float)
     all_pts, flags, reg_idx = [], [], []
     for ri, reg in enumerate(regions):

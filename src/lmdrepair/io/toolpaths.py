@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from lmdrepair.errors import InputError
+from lmdrepair.io.limits import max_coord_mm
 
 TOOLPATH_COLUMNS = ("layer", "point_code", "depth_mm", "x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg",
                     "j1_deg", "speed_mm_s", "nx", "ny", "nz")
@@ -45,8 +46,6 @@ class ToolpathTable:
         return len(self.ptr) - 1
 
 
-MAX_COORD_MM = 1e5
-"""Largest |x|, |y|, |z| a tool-path point may have, mm (100 m: beyond any cell)."""
 MAX_JOINT_DEG = 1e5
 """Largest |j1|, |j2|, deg (a multi-turn axis; the robot check holds them to the cell's limits)."""
 
@@ -60,7 +59,9 @@ def _check_ranges(path: Path, data: np.ndarray, has_j2: bool) -> None:
 
     layer = data[:, 0]
     first((layer != np.round(layer)) | (layer < 0), "layer must be a whole number >= 0")
-    first((np.abs(data[:, 2:6]) > MAX_COORD_MM).any(axis=1), f"depth_mm, x_mm, y_mm, z_mm beyond +-{MAX_COORD_MM:g} mm")
+    big = max_coord_mm()
+    first((np.abs(data[:, 2:6]) > big).any(axis=1), f"depth_mm, x_mm, y_mm, z_mm beyond +-{big:g} mm "
+                                                    "(LMDREPAIR_MAX_COORD_MM)")
     first((np.abs(data[:, 6:9]) > 360.0).any(axis=1), "w_deg, p_deg, r_deg beyond +-360 deg")
     joints = data[:, [9] + ([len(TOOLPATH_COLUMNS)] if has_j2 else [])]
     first((np.abs(joints) > MAX_JOINT_DEG).any(axis=1), f"j1_deg / j2_deg beyond +-{MAX_JOINT_DEG:g} deg")

@@ -167,6 +167,7 @@ def simulate_cladding(points: np.ndarray, toolpaths, setup: CladSetup, tolerance
     res = hf.res_mm
     w = setup.width_mm
     uvh = setup.unwrapping.forward(toolpaths.xyz)
+    _check_on_grid(hf, uvh, 2 * w + 5.0, setup.build_target_h)
     n_layers = len(setup.layer_top)
     ys = np.arange(-0.5 * w + 0.25 * res, 0.5 * w, 0.5 * res)
     dy = ys[1] - ys[0] if len(ys) > 1 else w
@@ -192,6 +193,31 @@ def simulate_cladding(points: np.ndarray, toolpaths, setup: CladSetup, tolerance
                          "was made from?")
     metrics = _metrics(h0, h, hf, setup, tolerance_mm, toolpaths, by_layer)
     return Deposition(hf, h, metrics)
+
+
+def _check_on_grid(hf: HeightField, uvh: np.ndarray, margin_mm: float, top_h: float) -> None:
+    """Refuse processing points farther than ``margin_mm`` off the scanned surface's extent, or below
+    its lowest point or above the build target by more than that: a clad there cannot be deposited
+    on this scan, and its bead would be rasterised over all the way."""
+    h_lo, h_hi = float(np.nanmin(hf.h)) - margin_mm, top_h + margin_mm
+    bad_h = ~((uvh[:, 2] >= h_lo) & (uvh[:, 2] <= h_hi))
+    if bad_h.any():
+        i = int(np.flatnonzero(bad_h)[0])
+        raise InputError(f"toolpaths: row {i + 2}: processing point at height {uvh[i, 2]:.1f} mm, outside the scan's "
+                         f"{h_lo + margin_mm:.1f}..{top_h:.1f} mm (damage bottom .. build target): is the cloud the "
+                         "one the plan was made from?")
+    uv = uvh[:, :2]
+    lo = hf.origin_uv - margin_mm
+    hi = hf.origin_uv + np.array(hf.h.shape[::-1]) * hf.res_mm + margin_mm
+    off = ~np.all((uv >= lo) & (uv <= hi), axis=1)
+    if hf.period_px is not None:   # round the turn every u is on the grid
+        off = ~((uv[:, 1] >= lo[1]) & (uv[:, 1] <= hi[1]))
+    if off.any():
+        i = int(np.flatnonzero(off)[0])
+        raise InputError(f"toolpaths: row {i + 2}: processing point (u, v) = ({uv[i, 0]:.1f}, {uv[i, 1]:.1f}) mm lies "
+                         f"off the scanned surface (u {lo[0] + margin_mm:.1f}..{hi[0] - margin_mm:.1f}, v "
+                         f"{lo[1] + margin_mm:.1f}..{hi[1] - margin_mm:.1f} mm): is the cloud the one the plan was "
+                         "made from?")
 
 
 def _lay_bead(h: np.ndarray, hf: HeightField, uv: np.ndarray, speed_pts: np.ndarray, setup: CladSetup, k: int,
