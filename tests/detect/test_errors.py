@@ -93,3 +93,17 @@ def test_a_damaged_png_gives_our_line_not_libpngs(tmp_path, capfd):
     good = tmp_path / "good.png"
     good.write_bytes(cv2.imencode(".png", img)[1].tobytes())
     assert np.array_equal(read_image(good), img)
+
+
+@pytest.mark.parametrize("args, needle", [(["--tile", "100000"], "--tile 100000 / --overlap 25000: need 16 <= tile"),
+                                          (["--tile", "640", "--overlap", "639"], "0 <= overlap <= tile / 2")])
+def test_tiles_that_would_ask_for_gigabytes_are_refused(tmp_path, data_dir, capsys, args, needle):
+    """A 100000-px tile padded every crop to 28 GB; an overlap of tile - 1 asked for a tile per pixel."""
+    import cv2
+
+    img = tmp_path / "map.png"
+    cv2.imwrite(str(img), np.full((300, 500, 3), 128, np.uint8))
+    rc, err = _run(["detect", "predict", str(img), "--model", str(data_dir / "tiny_det.onnx"), "--out",
+                    str(tmp_path / "o"), *args], capsys)
+    assert rc == 2 and err.startswith("error: ") and needle in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()

@@ -168,15 +168,16 @@ def predict(
     """Detect defects (tiled, merged across seams); JSON detections + annotated PNG per image."""
     from lmdrepair.detect import registry
     from lmdrepair.detect.imageio import check_image_size
+    from lmdrepair.detect.tiling import check_tile
     from lmdrepair.detect.val import predict_file
-    from lmdrepair.errors import InputError, ParameterError
+    from lmdrepair.errors import InputError
     from lmdrepair.io.atomic import atomic_output_dir, check_not_input, check_output_dir, note_input
 
     _check_fraction("--conf", conf)
     _check_fraction("--iou", iou, low_open=True)
     _check_fraction("--merge-iou", merge_iou)
-    if tile and overlap is not None and overlap >= tile:
-        raise ParameterError(f"--overlap {overlap}: must be smaller than --tile {tile}")
+    if tile:
+        check_tile(tile, tile // 4 if overlap is None else overlap)
     # everything is checked before the first image is processed: a bad one writes nothing
     for im in images:
         if not im.is_file():

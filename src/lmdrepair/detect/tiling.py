@@ -34,6 +34,19 @@ if TYPE_CHECKING:
     from lmdrepair.detect.verify import VerifyPass
 
 
+MAX_TILE_PX = 4096
+"""Largest tile: every crop is padded to it, and one larger than the image only pads (memory ~ tile²)."""
+MAX_TILES = 20_000
+"""Most tiles in one image (each is one network run)."""
+
+
+def check_tile(tile: int, overlap: int) -> None:
+    """:class:`ParameterError` unless ``16 <= tile <= MAX_TILE_PX`` and ``0 <= overlap <= tile / 2``."""
+    if not 16 <= tile <= MAX_TILE_PX or not 0 <= overlap <= tile // 2:
+        raise ParameterError(f"--tile {tile} / --overlap {overlap}: need 16 <= tile <= {MAX_TILE_PX} and "
+                             "0 <= overlap <= tile / 2")
+
+
 def tile_grid(height: int, width: int, tile: int, overlap: int) -> np.ndarray:
     """Tile windows (T, 4) int64 ``x0 y0 x1 y1`` (px, end exclusive) covering an H×W image."""
     ys = tile_origins(height, tile, overlap)
@@ -319,14 +332,16 @@ def tile_detections(
     """
     tile = int(tile or det.tile)
     overlap = int((det.overlap if tile == det.tile else tile // 4) if overlap is None else overlap)
-    if tile < 16 or not 0 <= overlap < tile:
-        raise ParameterError(f"--tile {tile} / --overlap {overlap}: need tile >= 16 and 0 <= overlap < tile")
+    check_tile(tile, overlap)
     H, W = img.shape[:2]
     if H <= det.imgsz and W <= det.imgsz:
         # an image no larger than the network input is run whole, as `detect val` scores it
         d = det.predict_image(img, conf, iou)
         return TileDetections(d, np.array([[0, 0, W, H]], np.int64), np.zeros(len(d), np.int64), W)
     windows = tile_grid(H, W, tile, overlap)
+    if len(windows) > MAX_TILES:
+        raise ParameterError(f"--tile {tile} / --overlap {overlap}: {len(windows):,} tiles over this {W} x {H} px "
+                             f"image; at most {MAX_TILES:,} (use a larger tile)")
     # a crop smaller than the tile (the image is) is padded to the tile, never enlarged: every tile
     # keeps the pixel scale of the card's tile
     crops = [_pad_to(img[y0:y1, x0:x1], tile) for x0, y0, x1, y1 in windows]
