@@ -83,6 +83,12 @@ def test_misspelt_cell_field(capsys, tmp_path, command):
     (lambda d: d["robot"].update({"base_xyz_mm": [0.0, -9000.0, 0.0]}), "impossible layout"),
     (lambda d: d["motion"].update({"approach_mm": -5}), "motion.approach_mm"),
     (lambda d: d["program"].update({"name": "bad name"}), "program.name"),
+    # YAML's "inf" / "nan" are strings that pydantic would read as floats; 1e308 overflowed the kinematics
+    (lambda d: d["robot"].update({"base_xyz_mm": ["inf", -1150.0, 500.0]}), "robot.base_xyz_mm.0: Input should be a "
+                                                                           "finite number"),
+    (lambda d: d["motion"].update({"clearance_mm": "nan"}), "motion.clearance_mm"),
+    (lambda d: d["robot"].update({"base_xyz_mm": [1e308, -1150.0, 500.0]}), "base_xyz_mm: (1e+308, -1150.0, 500.0) "
+                                                                           "is beyond"),
 ])
 def test_impossible_cells(capsys, tmp_path, edit, needle):
     cell = _cell(tmp_path, edit)

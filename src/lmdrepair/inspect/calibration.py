@@ -221,6 +221,8 @@ def read_camera_calibration(path: str | os.PathLike) -> CameraCalibration:
 
 # ------------------------------------------------------------------ hand-eye
 MAX_MOUNT_OFFSET_MM = 5000.0   # a camera or ToF sensor carried by the robot's tool, however long the bracket
+
+
 def _matrix(v, what: str) -> np.ndarray:
     T = np.asarray(v, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -639,6 +641,7 @@ def read_station_poses(path: str | os.PathLike, image_names: list[str]) -> np.nd
     import csv
 
     from lmdrepair.geometry.frames import pose_from_xyzwpr
+    from lmdrepair.io.limits import max_coord_mm
 
     path = Path(path)
     try:
@@ -656,8 +659,6 @@ def read_station_poses(path: str | os.PathLike, image_names: list[str]) -> np.nd
         raise InputError(f"{path}: a pose value is not a number") from None
     if not all(math.isfinite(v) for vv in vals.values() for v in vv):
         raise InputError(f"{path}: a pose value is not finite")
-    from lmdrepair.io.limits import max_coord_mm
-
     big = max_coord_mm()
     for i, vv in vals.items():
         # beyond any robot's reach or any angle a controller reports

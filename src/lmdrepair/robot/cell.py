@@ -25,8 +25,21 @@ Vec3 = tuple[float, float, float]
 Vec6 = tuple[float, float, float, float, float, float]
 
 
+MAX_CELL_VALUE = 1e7
+"""Largest magnitude of any number in a cell file (mm, deg, deg/s^3 ...): past it a value is a typo."""
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _magnitudes(self):
+        for name in type(self).model_fields:
+            v = getattr(self, name)
+            vals = v if isinstance(v, tuple) else (v,)
+            if any(isinstance(x, float) and abs(x) > MAX_CELL_VALUE for x in vals):
+                raise ValueError(f"{name}: {v} is beyond +-{MAX_CELL_VALUE:g}")
+        return self
 
 
 class RobotModel(_Strict):
