@@ -209,6 +209,8 @@ def test_camera_numbers_no_camera_has_are_refused(change, match):
     # a wide lens with strong barrel distortion and a k3 that runs away in the corners is still a camera
     CameraCalibration(**{**good, "fx_px": 700.0, "fy_px": 700.0, "distortion": (-0.35, 0.2, 0.001, 0.0, -0.5)})
     CameraCalibration(**{**good, "fx_px": 900.0, "fy_px": 900.0, "distortion": (0.1, -5.0, 0.0, 0.0, 50.0)})
+    # ... and one whose k3 turns the factor negative only in the corners a board never reached
+    CameraCalibration(**{**good, "fx_px": 600.0, "fy_px": 600.0, "distortion": (-0.4, 0.3, 0.0, 0.0, -1.0)})
     with pytest.raises(InputError, match=match):
         CameraCalibration(**{**good, **change})
 

@@ -94,16 +94,16 @@ class _CameraFile(_Model):
         k1, k2, p1, p2, k3 = self.distortion
         if max(abs(p1), abs(p2)) > 1:
             raise ValueError(f"distortion: tangential p1, p2 = {p1:g}, {p2:g}, beyond any lens (|p| <= 1)")
-        # the radial factor 1 + k1 r^2 + k2 r^4 + k3 r^6 over the image, out to its farthest corner
-        xs = (np.array([0.0, w - 1.0]) - self.cx_px) / self.fx_px
-        ys = (np.array([0.0, h - 1.0]) - self.cy_px) / self.fy_px
-        r2 = np.linspace(0.0, float(np.max(xs[:, None] ** 2 + ys[None, :] ** 2)), 256)
+        # the radial factor 1 + k1 r^2 + k2 r^4 + k3 r^6 out to the nearest image edge (not the corners,
+        # which a board seldom reaches and where a fitted k3 may run away while the rest holds)
+        r_edge = min(min(self.cx_px, w - 1 - self.cx_px) / self.fx_px, min(self.cy_px, h - 1 - self.cy_px) / self.fy_px)
+        r2 = np.linspace(0.0, max(r_edge, 0.0) ** 2, 256)
         with np.errstate(over="ignore", invalid="ignore"):
             factor = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
         if not (np.all(np.isfinite(factor)) and factor.min() > 0 and factor.max() < 100):
             raise ValueError(f"distortion: k1, k2, k3 = {k1:g}, {k2:g}, {k3:g} scale the image radius by "
-                             f"{np.nanmin(factor):.3g}..{np.nanmax(factor):.3g} within the image (a lens: "
-                             "above 0, well under 100)")
+                             f"{np.nanmin(factor):.3g}..{np.nanmax(factor):.3g} inside the image's edges (a "
+                             "lens: above 0, well under 100)")
         return self
 
 
