@@ -233,9 +233,12 @@ def _matrix(v, what: str) -> np.ndarray:
             and np.linalg.det(R) >= 0
     if not rigid:
         raise ParameterError(f"{what}: not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)")
-    if np.linalg.norm(T[:3, 3]) > MAX_MOUNT_OFFSET_MM:
-        raise ParameterError(f"{what}: offset {np.linalg.norm(T[:3, 3]):.4g} mm from the TCP; a sensor on the "
-                             f"tool is within {MAX_MOUNT_OFFSET_MM:g} mm")
+    t = T[:3, 3]
+    scale = float(np.abs(t).max())
+    offset = scale * float(np.linalg.norm(t / scale)) if scale > 0 else 0.0   # no overflow for 1e308
+    if offset > MAX_MOUNT_OFFSET_MM:
+        raise ParameterError(f"{what}: offset {offset:.4g} mm from the TCP; a sensor on the tool is within "
+                             f"{MAX_MOUNT_OFFSET_MM:g} mm")
     return T
 
 

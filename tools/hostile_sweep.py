@@ -1,0 +1,155 @@
+"""Feed the CLI mutated copies of real stage files; list every answer that breaks the bad-input contract.
+
+    .venv/bin/python tools/hostile_sweep.py [--demo out/demo] [--work /tmp/hostile] [--only robot,stitch]
+
+The inputs are the files of a finished ``make demo`` run (``--demo``) and a rendered calibration
+set (made in ``--work`` on the first run, about a minute). Each file is replaced, one at a time,
+by: empty, 2 kB of random bytes, its first half, one number changed to nan / inf / 1e308 / -1e6 /
+0 / +-90000, every number nan, its header line alone, its body without the header, three
+copies of its first row, and UTF-16. A command must then exit 0, or exit 2 with exactly one
+``error: ...`` line on stderr and no output; anything else (a traceback, a warning line, exit 1,
+a kill, more than 180 s, more than 6 GB of address space) is listed as BAD. Seeded: the same
+files give the same mutations. Exits 1 when any case is BAD.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import re
+import resource
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+LMD = str(REPO / ".venv/bin/lmdrepair")
+NUMBER = re.compile(rb"(?<![A-Za-z_])-?\d+\.\d+")
+
+
+def mutations(data: bytes, rng: random.Random) -> dict[str, bytes]:
+    """The mutated copies of one file, by name."""
+    out = {"empty": b"", "garbage": bytes(rng.getrandbits(8) for _ in range(2048)), "half": data[: len(data) // 2]}
+    nums = list(NUMBER.finditer(data))
+    if nums:
+        for tag, rep in [("nan", b"nan"), ("inf", b"inf"), ("1e308", b"1e308"), ("neg", b"-1e6"), ("zero", b"0.0"),
+                         ("big", b"90000.0"), ("negbig", b"-90000.0")]:
+            m = nums[rng.randrange(len(nums))]
+            out[tag] = data[: m.start()] + rep + data[m.end():]
+        out["allnan"] = NUMBER.sub(b"nan", data)
+    if b"\n" in data:
+        first, rest = data.split(b"\n", 1)
+        out["header_only"] = first + b"\n"
+        out["no_header"] = rest
+        out["dup_lines"] = first + b"\n" + b"\n".join([rest.split(b"\n", 1)[0]] * 3) + b"\n"
+    out["utf16"] = data.decode("latin-1").encode("utf-16")
+    return out
+
+
+def cases(v: Path, cal: Path) -> list[tuple[str, str, object]]:
+    """``(name, file replaced, argv builder)``; a file under ``run/`` is replaced inside a copy of the run."""
+    he, cam = v / "hand_eye.yaml", v / "camera.yaml"
+    return [
+        ("plan", "cloud.pcd", lambda f: ["plan", f, "--out", "{O}", "-q", "--no-figures"]),
+        ("robot check toolpaths", "toolpaths.csv",
+         lambda f: ["robot", "check", f, "--out", "{O}", "--no-figures", "--plan", v / "plan.json"]),
+        ("robot check cell", "robot_cell.yaml",
+         lambda f: ["robot", "check", v / "toolpaths.csv", "--cell", f, "--out", "{O}", "--no-figures"]),
+        ("robot program plan.json", "plan.json", lambda f: ["robot", "program", v / "toolpaths.csv", "--plan", f,
+                                                            "--out", "{O}"]),
+        ("localize map", "map.png", lambda f: ["inspect", "localize", f, "--spatial-map", v / "spatial_map.json",
+                                               "--out", "{O}/d.json"]),
+        ("localize spatial map", "spatial_map.json", lambda f: ["inspect", "localize", v / "map.png", "--spatial-map",
+                                                                f, "--out", "{O}/d.json"]),
+        ("plan-tof defects", "defects.json", lambda f: ["inspect", "plan-tof", "--defects", f, "--hand-eye", he,
+                                                        "--out", "{O}"]),
+        ("plan-tof hand-eye", "hand_eye.yaml", lambda f: ["inspect", "plan-tof", "--defects", v / "defects.json",
+                                                          "--hand-eye", f, "--out", "{O}"]),
+        ("scan-to-cloud readings", "tof.csv", lambda f: ["inspect", "scan-to-cloud", f, "-c", he,
+                                                         "--out", "{O}/c.ply"]),
+        ("plan-inspection camera", "camera.yaml",
+         lambda f: ["inspect", "plan-inspection", "--length-mm", "120", "--diameter-mm", "60", "-c", f,
+                    "--hand-eye", he, "--out", "{O}"]),
+        ("stitch angles.csv", "run/angles.csv", lambda f: ["inspect", "stitch", f, "-c", cam, "--out", "{O}"]),
+        ("stitch tcp_poses.csv", "run/tcp_poses.csv", lambda f: ["inspect", "stitch", f, "-c", cam, "--out", "{O}"]),
+        ("stitch run.yaml", "run/run.yaml", lambda f: ["inspect", "stitch", f, "-c", cam, "--out", "{O}"]),
+        ("hand-eye poses", "poses.csv", lambda f: ["inspect", "calibrate-hand-eye", cal / "images", "--poses", f,
+                                                   "-c", cam, "--pattern", "11x6", "--square-mm", "14",
+                                                   "--out", "{O}/he.yaml"]),
+        ("sim clad toolpaths", "toolpaths.csv", lambda f: ["sim", "clad", f, "--cloud", v / "cloud.pcd",
+                                                           "--plan", v / "plan.json", "--out", "{O}"]),
+    ]
+
+
+def _limit_memory() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (6 << 30, 6 << 30))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--demo", type=Path, default=REPO / "out/demo", help="a finished `make demo` run folder")
+    ap.add_argument("--work", type=Path, default=Path("/tmp/hostile"), help="scratch folder (replaced)")
+    ap.add_argument("--only", default="", help="comma-separated substrings of case names to run")
+    a = ap.parse_args()
+    demo = a.demo
+    if not (demo / "manifest.json").is_file():
+        sys.exit(f"{demo}: not a finished demo run (run `make demo` first, or pass --demo)")
+    cal = a.work / "calset"
+    if not (cal / "poses.csv").is_file():
+        a.work.mkdir(parents=True, exist_ok=True)
+        subprocess.run([LMD, "sim", "calibration-set", "--out", str(cal)], check=True, capture_output=True)
+    v = a.work / "valid"
+    shutil.rmtree(v, ignore_errors=True)
+    v.mkdir(parents=True)
+    for src, name in [(demo / "cloud/region_1.pcd", "cloud.pcd"), (demo / "plan/region_1/toolpaths.csv", "toolpaths.csv"),
+                      (demo / "plan/region_1/plan.json", "plan.json"), (demo / "map/map.png", "map.png"),
+                      (demo / "map/spatial_map.json", "spatial_map.json"), (demo / "tof_scan/region_1.csv", "tof.csv"),
+                      (cal / "truth/hand_eye_true.yaml", "hand_eye.yaml"), (cal / "truth/camera_true.yaml", "camera.yaml"),
+                      (demo / "localize/defects.json", "defects.json"), (cal / "poses.csv", "poses.csv"),
+                      (demo / "robot_check/robot_cell.yaml", "robot_cell.yaml")]:
+        shutil.copy(src, v / name)
+    shutil.copytree(demo / "inspection_run/run", v / "run")
+    only = [s for s in a.only.split(",") if s]
+    rng = random.Random(0)
+    bad, runs = [], 0
+    for name, fname, argv in cases(v, cal):
+        data = (v / fname).read_bytes()
+        muts = mutations(data, rng)
+        if only and not any(o in name for o in only):
+            continue
+        for tag, blob in [("valid", data)] + list(muts.items()):
+            work = a.work / "case"
+            shutil.rmtree(work, ignore_errors=True)
+            work.mkdir()
+            if fname.startswith("run/"):
+                shutil.copytree(v / "run", work / "run")
+                (work / fname).write_bytes(blob)
+                f = work / "run"
+            else:
+                f = work / fname
+                f.write_bytes(blob)
+            out = work / "out"
+            args = [str(x).replace("{O}", str(out)) for x in argv(f)]
+            try:
+                p = subprocess.run([LMD, *args], capture_output=True, text=True, timeout=180, preexec_fn=_limit_memory)
+                rc, err = p.returncode, p.stderr
+            except subprocess.TimeoutExpired:
+                rc, err = "timeout", ""
+            runs += 1
+            lines = err.strip().splitlines()
+            ok = (rc == 0 and tag != "empty") or (rc == 2 and len(lines) == 1 and lines[0].startswith("error: ")
+                                                  and not out.exists())
+            ok = ok and (rc == 0 or tag != "valid") and "Traceback" not in err
+            print(f"{'ok ' if ok else 'BAD'} {name:24s} {tag:12s} rc={rc} {lines[-1][:140] if lines else ''}",
+                  flush=True)
+            if not ok:
+                bad.append((name, tag, rc, err[-600:]))
+    print(f"{runs} runs, {len(bad)} BAD")
+    for name, tag, rc, err in bad:
+        print(f"\n--- BAD {name} / {tag} (rc={rc}):\n{err}")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
