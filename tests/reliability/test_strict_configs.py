@@ -296,3 +296,27 @@ def test_cli_robot_cell_refuses_10000_deep_nesting(tmp_path):
     cell = _write(tmp_path, "cell.yaml", YAML_VARIANTS["10000-deep nesting"][0])
     line = _child_error(["robot", "cell", "--cell", cell], tmp_path)
     assert str(cell) in line and "nested too deeply" in line, line
+
+
+@pytest.mark.parametrize("which, section, field, value, reason", [
+    ("part", "tof_scan", "margin_mm", "inf", "tof_scan.margin_mm: Input should be a finite number"),
+    ("part", "repair", "clad_width_mm", "nan", "clad_width_mm: Input should be a finite number"),
+    ("part", "tof_scan", "margin_mm", 90000.0, "tof_scan.margin_mm: Input should be less than or equal to 1000"),
+    ("cell", "camera", "map_px_per_mm", 1e308, "camera.map_px_per_mm: Input should be less than or equal to 100"),
+    ("cell", "camera", "fps", "nan", "camera.fps: Input should be a finite number"),
+])
+def test_inf_and_nan_strings_and_absurd_sizes_are_refused(tmp_path, which, section, field, value, reason):
+    """YAML reads `inf` / `nan` (no dot) as strings, which pydantic would turn into floats."""
+    import yaml
+
+    from lmdrepair.run import case_files
+
+    src = case_files("small")[0 if which == "cell" else 1]
+    d = yaml.safe_load(src.read_text())
+    d.setdefault(section, {})[field] = value
+    p = _write(tmp_path, src.name, yaml.safe_dump(d).encode())
+    from lmdrepair.errors import LmdError   # the run's cell file reports a ParameterError, its part an InputError
+
+    with pytest.raises(LmdError) as exc:
+        (_run_cell if which == "cell" else _run_part)(p)
+    assert str(p) in str(exc.value) and reason in str(exc.value), str(exc.value)

@@ -48,7 +48,7 @@ from lmdrepair.io.safeload import load_yaml_mapping
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)   # "inf" / "nan" strings are no numbers
 
 
 class _CameraFile(_Model):

@@ -68,7 +68,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 # ------------------------------------------------------------------ run.yaml
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)   # "inf" / "nan" strings are no numbers
 
 
 class PartInfo(_Model):

@@ -263,7 +263,7 @@ def write_inspection_plan(out_dir: str | os.PathLike, plan: InspectionScanPlan, 
 
 
 class _CycleDoc(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)   # "inf" / "nan" strings are no numbers
     cycle: int = Field(..., ge=0)
     z_camera_mm: float
     z_tcp_mm: float
@@ -275,7 +275,7 @@ class _CycleDoc(BaseModel):
 
 
 class _PlanDoc(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)   # "inf" / "nan" strings are no numbers
     format: str
     version: int
     summary: dict

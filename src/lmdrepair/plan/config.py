@@ -28,7 +28,7 @@ class SurfaceSide(str, enum.Enum):
 class RepairConfig(BaseModel):
     """All parameters of one repair plan."""
 
-    model_config = ConfigDict(extra="forbid", use_enum_values=False)
+    model_config = ConfigDict(extra="forbid", use_enum_values=False, allow_inf_nan=False)
 
     clad_height_mm: float = Field(1.0, gt=0, description="maximum clad (bead) height one layer can build, mm")
     clad_width_mm: float = Field(3.0, gt=0, description="clad (bead) width, mm")

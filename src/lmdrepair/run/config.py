@@ -22,7 +22,7 @@ from lmdrepair.io.safeload import load_yaml_mapping
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)   # "inf" / "nan" strings are no numbers
 
 
 # ------------------------------------------------------------------ cell.yaml
@@ -41,7 +41,8 @@ class CameraSection(_Model):
     working_distance_mm: float = Field(800.0, gt=0, description="camera-to-surface distance while scanning, mm")
     fps: float = Field(20.0, gt=0, le=1000, description="video frame rate, 1/s")
     arc_per_frame_mm: float = Field(1.35, gt=0, description="surface arc that passes per frame (eq. 3.3), mm")
-    map_px_per_mm: float = Field(6.08, gt=0, description="linear mapping ratio of the surface map (thesis 152/25)")
+    map_px_per_mm: float = Field(6.08, gt=0, le=100, description="linear mapping ratio of the surface map "
+                                                               "(thesis 152/25), px/mm")
     roi_height_px: int | None = Field(None, ge=8, le=8192, description="partial scan: sensor rows read out, "
                                       "centred on the principal point (none: the full frame)")
 
@@ -80,7 +81,7 @@ class LocalizationSection(_Model):
 
 
 class ToFScanSection(_Model):
-    margin_mm: float = Field(3.0, ge=0, description="scan this far beyond each region's box, mm")
+    margin_mm: float = Field(3.0, ge=0, le=1000, description="scan this far beyond each region's box, mm")
     step_mm: float = Field(1.0, gt=0, description="zigzag scan step along the axis, mm")
     resolution_deg: float = Field(1.0, gt=0, le=10, description="angular spacing of readings along a trace, deg")
 
