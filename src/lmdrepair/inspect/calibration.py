@@ -645,6 +645,7 @@ def read_station_poses(path: str | os.PathLike, image_names: list[str]) -> np.nd
 
     from lmdrepair.geometry.frames import pose_from_xyzwpr
     from lmdrepair.io.limits import max_coord_mm
+    from lmdrepair.io.toolpaths import MAX_WPR_DEG
 
     path = Path(path)
     try:
@@ -665,9 +666,9 @@ def read_station_poses(path: str | os.PathLike, image_names: list[str]) -> np.nd
     big = max_coord_mm()
     for i, vv in vals.items():
         # beyond any robot's reach or any angle a controller reports
-        if max(abs(v) for v in vv[:3]) > big or max(abs(v) for v in vv[3:]) > 360:
+        if max(abs(v) for v in vv[:3]) > big or max(abs(v) for v in vv[3:]) > MAX_WPR_DEG:
             raise InputError(f"{path}: row {i + 2}: pose {', '.join(f'{v:g}' for v in vv)} is beyond +-{big:g} mm / "
-                             "+-360 deg")
+                             f"+-{MAX_WPR_DEG:g} deg")
     if "image" in rows[0]:
         by_name = {Path(r["image"]).name: vals[i] for i, r in enumerate(rows)}
         missing = [n for n in image_names if n not in by_name]

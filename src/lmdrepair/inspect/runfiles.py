@@ -200,9 +200,10 @@ MAX_AXIS_DEG = 1e5
 def _poses(path: Path, cols: dict) -> np.ndarray:
     """The ``(N, 6)`` x y z W P R columns, each value one a robot can hold."""
     from lmdrepair.io.limits import max_coord_mm
+    from lmdrepair.io.toolpaths import MAX_WPR_DEG
 
     pose = np.column_stack([_floats(path, cols, k) for k in POSE_COLUMNS])
-    for sl, limit, what in ((slice(0, 3), max_coord_mm(), "mm"), (slice(3, 6), 360.0, "deg")):
+    for sl, limit, what in ((slice(0, 3), max_coord_mm(), "mm"), (slice(3, 6), MAX_WPR_DEG, "deg")):
         bad = np.abs(pose[:, sl]) > limit
         if bad.any():
             i, j = (int(v[0]) for v in np.nonzero(bad))
@@ -632,7 +633,7 @@ def read_tof_readings(path: str | os.PathLike, require_poses: bool = True) -> To
     """Read ``tof.csv``: ``t_s``, ``distance_mm``, ``valid`` required, the TCP pose columns unless
     ``require_poses`` is False (then they are read when all present). ``valid`` 1 with an empty,
     non-finite or non-positive distance counts as invalid; poses and angles beyond any cell
-    (``LMDREPAIR_MAX_COORD_MM``, 360 deg, :data:`MAX_AXIS_DEG`) are an error."""
+    (``LMDREPAIR_MAX_COORD_MM``, 3600 deg, :data:`MAX_AXIS_DEG`) are an error."""
     path = Path(path)
     req = ["t_s", "distance_mm", "valid"] + (POSE_COLUMNS if require_poses else [])
     cols = _read_csv(path, req, {"timestamp_s": "t_s"})

@@ -48,6 +48,8 @@ class ToolpathTable:
 
 MAX_JOINT_DEG = 1e5
 """Largest |j1|, |j2|, deg (a multi-turn axis; the robot check holds them to the cell's limits)."""
+MAX_WPR_DEG = 3600.0
+"""Largest |W|, |P|, |R|, deg: ten turns (a planner may unwrap them along a pass; 1e9 is no angle)."""
 
 
 def _check_ranges(path: Path, data: np.ndarray, has_j2: bool) -> None:
@@ -62,7 +64,7 @@ def _check_ranges(path: Path, data: np.ndarray, has_j2: bool) -> None:
     big = max_coord_mm()
     first((np.abs(data[:, 2:6]) > big).any(axis=1), f"depth_mm, x_mm, y_mm, z_mm beyond +-{big:g} mm "
                                                     "(LMDREPAIR_MAX_COORD_MM)")
-    first((np.abs(data[:, 6:9]) > 360.0).any(axis=1), "w_deg, p_deg, r_deg beyond +-360 deg")
+    first((np.abs(data[:, 6:9]) > MAX_WPR_DEG).any(axis=1), f"w_deg, p_deg, r_deg beyond +-{MAX_WPR_DEG:g} deg")
     joints = data[:, [9] + ([len(TOOLPATH_COLUMNS)] if has_j2 else [])]
     first((np.abs(joints) > MAX_JOINT_DEG).any(axis=1), f"j1_deg / j2_deg beyond +-{MAX_JOINT_DEG:g} deg")
     norm = np.linalg.norm(data[:, 11:14], axis=1)
