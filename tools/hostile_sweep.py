@@ -115,7 +115,7 @@ def main() -> int:
     bad, runs = [], 0
     for name, fname, argv in cases(v, cal):
         data = (v / fname).read_bytes()
-        muts = mutations(data, rng)
+        muts = mutations(data, rng)   # drawn for every case, so --only gives the same mutations as a full run
         if only and not any(o in name for o in only):
             continue
         for tag, blob in [("valid", data)] + list(muts.items()):

@@ -305,6 +305,11 @@ class OnnxDetector:
             raise InputError(f"{self.path}: an ensemble member must be a plain detector, not an ensemble")
         self.ensemble = [] if member else self._ensemble(meta.get("ensemble_models"), n)
 
+    @property
+    def _one_view(self) -> bool:
+        """One size, no mirrors, no ensemble members: a whole image is one plain network run."""
+        return len(self.tta_sizes) == 1 and not (self.tta_flip_lr or self.tta_flip_ud or self.ensemble)
+
     def _verifier(self, spec, threads: int):
         if spec is None:
             return None
@@ -443,7 +448,7 @@ class OnnxDetector:
         """
         views = [(size, lr, ud) for size in self.tta_sizes for lr in ((False, True) if self.tta_flip_lr else (False,))
                  for ud in ((False, True) if self.tta_flip_ud else (False,))]
-        if len(views) == 1 and not self.ensemble:
+        if self._one_view:
             return self.predict_batch(imgs, conf, iou, max_det, size=views[0][0])
         import cv2
 
@@ -478,6 +483,6 @@ class OnnxDetector:
                       keep_masks: bool = False) -> Detections:
         """Detect in one image, letterboxed whole (with the card's test-time augmentation, see
         :meth:`predict_whole`; :mod:`lmdrepair.detect.tiling` for big maps)."""
-        if keep_masks or len(self.tta_sizes) == 1 and not (self.tta_flip_lr or self.tta_flip_ud or self.ensemble):
+        if keep_masks or self._one_view:
             return self.predict_batch([img], conf, iou, max_det, keep_masks, size=self.tta_sizes[0])[0]
         return self.predict_whole([img], conf, iou, max_det)[0]

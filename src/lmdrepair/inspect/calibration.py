@@ -644,8 +644,7 @@ def read_station_poses(path: str | os.PathLike, image_names: list[str]) -> np.nd
     import csv
 
     from lmdrepair.geometry.frames import pose_from_xyzwpr
-    from lmdrepair.io.limits import max_coord_mm
-    from lmdrepair.io.toolpaths import MAX_WPR_DEG
+    from lmdrepair.io.limits import check_pose_rows
 
     path = Path(path)
     try:
@@ -663,12 +662,7 @@ def read_station_poses(path: str | os.PathLike, image_names: list[str]) -> np.nd
         raise InputError(f"{path}: a pose value is not a number") from None
     if not all(math.isfinite(v) for vv in vals.values() for v in vv):
         raise InputError(f"{path}: a pose value is not finite")
-    big = max_coord_mm()
-    for i, vv in vals.items():
-        # beyond any robot's reach or any angle a controller reports
-        if max(abs(v) for v in vv[:3]) > big or max(abs(v) for v in vv[3:]) > MAX_WPR_DEG:
-            raise InputError(f"{path}: row {i + 2}: pose {', '.join(f'{v:g}' for v in vv)} is beyond +-{big:g} mm / "
-                             f"+-{MAX_WPR_DEG:g} deg")
+    check_pose_rows(path, [vals[i] for i in range(len(rows))], cols)   # beyond any robot's reach or angle
     if "image" in rows[0]:
         by_name = {Path(r["image"]).name: vals[i] for i, r in enumerate(rows)}
         missing = [n for n in image_names if n not in by_name]

@@ -52,6 +52,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from lmdrepair.errors import InputError, validated
 from lmdrepair.inspect.calibration import (CameraCalibration, HandEyeCalibration, _CameraFile, _HandEyeFile,
                                            hand_eye_from_dict)
+from lmdrepair.io.limits import MAX_AXIS_DEG, check_pose_rows
 from lmdrepair.io.native import quiet_call, reason
 from lmdrepair.io.safeload import load_yaml_mapping
 
@@ -193,22 +194,10 @@ def _floats(path: Path, cols: dict, name: str, allow_nan: bool = False) -> np.nd
     return a
 
 
-MAX_AXIS_DEG = 1e5
-"""Largest |positioner_deg| of a log (a multi-turn axis)."""
-
-
 def _poses(path: Path, cols: dict) -> np.ndarray:
     """The ``(N, 6)`` x y z W P R columns, each value one a robot can hold."""
-    from lmdrepair.io.limits import max_coord_mm
-    from lmdrepair.io.toolpaths import MAX_WPR_DEG
-
     pose = np.column_stack([_floats(path, cols, k) for k in POSE_COLUMNS])
-    for sl, limit, what in ((slice(0, 3), max_coord_mm(), "mm"), (slice(3, 6), MAX_WPR_DEG, "deg")):
-        bad = np.abs(pose[:, sl]) > limit
-        if bad.any():
-            i, j = (int(v[0]) for v in np.nonzero(bad))
-            name = POSE_COLUMNS[sl][j]
-            raise InputError(f"{path}: row {i + 2}: {name} {pose[i, sl][j]:g} is beyond +-{limit:g} {what}")
+    check_pose_rows(path, pose, POSE_COLUMNS)
     return pose
 
 
@@ -633,7 +622,7 @@ def read_tof_readings(path: str | os.PathLike, require_poses: bool = True) -> To
     """Read ``tof.csv``: ``t_s``, ``distance_mm``, ``valid`` required, the TCP pose columns unless
     ``require_poses`` is False (then they are read when all present). ``valid`` 1 with an empty,
     non-finite or non-positive distance counts as invalid; poses and angles beyond any cell
-    (``LMDREPAIR_MAX_COORD_MM``, 3600 deg, :data:`MAX_AXIS_DEG`) are an error."""
+    (:func:`lmdrepair.io.limits.check_pose_rows`, :data:`~lmdrepair.io.limits.MAX_AXIS_DEG`) are an error."""
     path = Path(path)
     req = ["t_s", "distance_mm", "valid"] + (POSE_COLUMNS if require_poses else [])
     cols = _read_csv(path, req, {"timestamp_s": "t_s"})

@@ -161,26 +161,6 @@ def _sequence(points: np.ndarray, eps: float = 1e-6) -> tuple[np.ndarray, np.nda
     return np.array(order), np.array(colinear)
 
 
-def _region_points(reg: Region, radius_mm: float, step_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Projected mid-line samples of one region: ``(P, 2)`` (u, z), its unwrapped polygon (u, z)."""
-    th = reg.polygon_deg_mm[:, 0] if reg.is_box else _unwrap_polygon(reg.polygon_deg_mm[:, 0])
-    th = th - 360.0 * np.floor(th.min() / 360.0)
-    pu = radius_mm * np.radians(th)
-    pz = reg.polygon_deg_mm[:, 1].astype(float)
-    z_lo, z_hi = float(pz.min()), float(pz.max())
-    n = int(math.floor((z_hi - z_lo) / step_mm + 1e-9)) + 1
-    z0 = z_lo + 0.5 * ((z_hi - z_lo) - (n - 1) * step_mm)
-    zs = z0 + step_mm * np.arange(n)
-    # lines exactly through the box's bottom/top edge: nudge inside so the half-open rule finds them
-    eps = 1e-7 * max(1.0, z_hi - z_lo)
-    zs = np.clip(zs, z_lo + eps, z_hi - eps)
-    pts = []
-    for z in zs:
-        c = _line_crossings(pu, pz, float(z))
-        pts.extend((float(u), float(z)) for u in c)
-    return np.array(pts, float).reshape(-1, 2), pu, pz
-
-
 MAX_SCAN_LINES = 20_000
 """Most scan lines in one ToF plan (a metre of region at a 0.05 mm step)."""
 
@@ -191,6 +171,26 @@ def _line_count(reg: Region, step_mm: float) -> int:
     if P.ndim != 2 or P.shape[0] < 1 or P.shape[1] < 2 or not np.all(np.isfinite(P[:, 1])):
         return 0
     return int(math.floor(float(np.ptp(P[:, 1])) / step_mm + 1e-9)) + 1
+
+
+def _region_points(reg: Region, radius_mm: float, step_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Projected mid-line samples of one region: ``(P, 2)`` (u, z), its unwrapped polygon (u, z)."""
+    th = reg.polygon_deg_mm[:, 0] if reg.is_box else _unwrap_polygon(reg.polygon_deg_mm[:, 0])
+    th = th - 360.0 * np.floor(th.min() / 360.0)
+    pu = radius_mm * np.radians(th)
+    pz = reg.polygon_deg_mm[:, 1].astype(float)
+    z_lo, z_hi = float(pz.min()), float(pz.max())
+    n = _line_count(reg, step_mm)
+    z0 = z_lo + 0.5 * ((z_hi - z_lo) - (n - 1) * step_mm)
+    zs = z0 + step_mm * np.arange(n)
+    # lines exactly through the box's bottom/top edge: nudge inside so the half-open rule finds them
+    eps = 1e-7 * max(1.0, z_hi - z_lo)
+    zs = np.clip(zs, z_lo + eps, z_hi - eps)
+    pts = []
+    for z in zs:
+        c = _line_crossings(pu, pz, float(z))
+        pts.extend((float(u), float(z)) for u in c)
+    return np.array(pts, float).reshape(-1, 2), pu, pz
 
 
 def plan_tof(regions: list[Region], radius_mm: float, T_tcp_tof: np.ndarray, *, step_mm: float = 5.0,
@@ -206,7 +206,7 @@ def plan_tof(regions: list[Region], radius_mm: float, T_tcp_tof: np.ndarray, *, 
                      link_speed_deg_s=link_speed_deg_s).items():
         if not (math.isfinite(v) and v > 0):
             raise ParameterError(f"plan-tof: {k} must be a positive number, got {v}")
-    # scan lines per region, counted before any is traced (a step of 1e-6 mm once meant 1e7 lines)
+    # scan lines per region, counted before any is traced (a step of 1e-6 mm once meant 3.8e7 lines on the demo)
     lines = [_line_count(reg, step_mm) for reg in regions]
     if sum(lines) > MAX_SCAN_LINES:
         raise ParameterError(f"plan-tof: step_mm {step_mm:g} gives {sum(lines):,} scan lines over the "

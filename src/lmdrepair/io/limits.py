@@ -12,6 +12,8 @@ points in one cloud file    20,000,000                       ``LMDREPAIR_MAX_POI
 pixels in one image         64,000,000 (e.g. 8000 x 8000)    ``LMDREPAIR_MAX_IMAGE_PIXELS``
 largest coordinate          1,000,000 mm (1 km)              ``LMDREPAIR_MAX_COORD_MM``
 =========================== ================================ ===========================================
+
+Fixed bounds beside them: pose angles within :data:`MAX_WPR_DEG`, positioner axes within :data:`MAX_AXIS_DEG`.
 """
 
 from __future__ import annotations
@@ -70,3 +72,26 @@ def check_pixels(path, width: int, height: int) -> None:
     if width * height > max_image_pixels():
         raise LimitError(f"{path}: image is {width} x {height} px = {width * height / 1e6:.0f} Mpx, more than the "
                          f"limit of {max_image_pixels() / 1e6:.0f} Mpx (raise it with LMDREPAIR_MAX_IMAGE_PIXELS)")
+
+
+MAX_WPR_DEG = 3600.0
+"""Largest |W|, |P|, |R| of a pose, deg: ten turns (a planner may unwrap them along a pass; 1e9 is no angle)."""
+MAX_AXIS_DEG = 1e5
+"""Largest |angle| of a positioner axis in a file, deg (a multi-turn axis; ``robot check`` holds the plan's
+to the cell's own limits)."""
+
+
+def check_pose_rows(path, xyzwpr, names) -> None:
+    """``(N, 6)`` poses x y z (mm) W P R (deg), row ``i`` of them on file row ``i + 2``: every coordinate
+    within ``LMDREPAIR_MAX_COORD_MM`` and every angle within :data:`MAX_WPR_DEG`, else an
+    :class:`~lmdrepair.errors.InputError` naming the row, the column (``names``) and the value."""
+    import numpy as np
+
+    from lmdrepair.errors import InputError
+
+    pose = np.asarray(xyzwpr, float)
+    for cols, lim, unit in ((slice(0, 3), max_coord_mm(), "mm"), (slice(3, 6), MAX_WPR_DEG, "deg")):
+        bad = np.abs(pose[:, cols]) > lim
+        if bad.any():
+            i, j = (int(v[0]) for v in np.nonzero(bad))
+            raise InputError(f"{path}: row {i + 2}: {names[cols][j]} {pose[i, cols][j]:g} is beyond +-{lim:g} {unit}")

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from lmdrepair.errors import InputError
-from lmdrepair.io.limits import max_coord_mm
+from lmdrepair.io.limits import MAX_AXIS_DEG, MAX_WPR_DEG, max_coord_mm
 
 TOOLPATH_COLUMNS = ("layer", "point_code", "depth_mm", "x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg",
                     "j1_deg", "speed_mm_s", "nx", "ny", "nz")
@@ -46,12 +46,6 @@ class ToolpathTable:
         return len(self.ptr) - 1
 
 
-MAX_JOINT_DEG = 1e5
-"""Largest |j1|, |j2|, deg (a multi-turn axis; the robot check holds them to the cell's limits)."""
-MAX_WPR_DEG = 3600.0
-"""Largest |W|, |P|, |R|, deg: ten turns (a planner may unwrap them along a pass; 1e9 is no angle)."""
-
-
 def _check_ranges(path: Path, data: np.ndarray, has_j2: bool) -> None:
     """Values no planner writes and no cell can run: one :class:`InputError` naming the first row."""
     def first(bad: np.ndarray, what: str) -> None:
@@ -66,7 +60,7 @@ def _check_ranges(path: Path, data: np.ndarray, has_j2: bool) -> None:
                                                     "(LMDREPAIR_MAX_COORD_MM)")
     first((np.abs(data[:, 6:9]) > MAX_WPR_DEG).any(axis=1), f"w_deg, p_deg, r_deg beyond +-{MAX_WPR_DEG:g} deg")
     joints = data[:, [9] + ([len(TOOLPATH_COLUMNS)] if has_j2 else [])]
-    first((np.abs(joints) > MAX_JOINT_DEG).any(axis=1), f"j1_deg / j2_deg beyond +-{MAX_JOINT_DEG:g} deg")
+    first((np.abs(joints) > MAX_AXIS_DEG).any(axis=1), f"j1_deg / j2_deg beyond +-{MAX_AXIS_DEG:g} deg")
     norm = np.linalg.norm(data[:, 11:14], axis=1)
     first(np.abs(norm - 1) > 0.1, "the normal nx, ny, nz is not a unit vector")
 

@@ -209,9 +209,8 @@ def _check_on_grid(hf: HeightField, uvh: np.ndarray, margin_mm: float, top_h: fl
     uv = uvh[:, :2]
     lo = hf.origin_uv - margin_mm
     hi = hf.origin_uv + np.array(hf.h.shape[::-1]) * hf.res_mm + margin_mm
-    off = ~np.all((uv >= lo) & (uv <= hi), axis=1)
-    if hf.period_px is not None:   # round the turn every u is on the grid
-        off = ~((uv[:, 1] >= lo[1]) & (uv[:, 1] <= hi[1]))
+    inside = (uv >= lo) & (uv <= hi)
+    off = ~inside[:, 1] if hf.period_px is not None else ~inside.all(axis=1)   # round the turn every u is on it
     if off.any():
         i = int(np.flatnonzero(off)[0])
         raise InputError(f"toolpaths: row {i + 2}: processing point (u, v) = ({uv[i, 0]:.1f}, {uv[i, 1]:.1f}) mm lies "
