@@ -58,3 +58,10 @@ def test_rejects_values_no_cell_can_run(tmp_path, row, needle):
     f.write_text(HEAD + ROW.format(layer=1, code=1) + row + "\n")
     with pytest.raises(InputError, match=needle):
         read_toolpaths_csv(f)
+
+
+def test_text_that_is_not_utf8_names_the_file(tmp_path):
+    f = tmp_path / "toolpaths.csv"
+    f.write_bytes((HEAD + ROW.format(layer=1, code=1) + ROW.format(layer=1, code=0)).encode("utf-16"))
+    with pytest.raises(InputError, match=r"toolpaths.csv: not UTF-8 text \(byte 0\)"):
+        read_toolpaths_csv(f)

@@ -75,11 +75,14 @@ def read_toolpaths_csv(path: str | os.PathLike) -> ToolpathTable:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
-    with open(path, encoding="utf-8") as f:
-        header = f.readline().strip().split(",")
-        if tuple(header[:len(TOOLPATH_COLUMNS)]) != TOOLPATH_COLUMNS:
-            raise InputError(f"{path}: expected columns {','.join(TOOLPATH_COLUMNS)}")
-        body = f.read()
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:   # named here: the CLI's catch-all cannot say which file
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    head_line, _, body = text.partition("\n")
+    header = head_line.strip().split(",")
+    if tuple(header[:len(TOOLPATH_COLUMNS)]) != TOOLPATH_COLUMNS:
+        raise InputError(f"{path}: expected columns {','.join(TOOLPATH_COLUMNS)}")
     extra = [c for c in OPTIONAL_COLUMNS if c in header[len(TOOLPATH_COLUMNS):]]
     cols = list(range(len(TOOLPATH_COLUMNS))) + [header.index(c) for c in extra]
     if not body.strip():
