@@ -160,19 +160,24 @@ def _mapping(doc, source: str, kind: str) -> dict:
 
 
 def load_yaml_mapping(path: str | os.PathLike, what: str = "YAML file", *, empty_ok: bool = False,
-                      note: bool = True) -> dict:
+                      blank_hint: str | None = None, note: bool = True) -> dict:
     """A YAML file that must hold a mapping, read as strictly as :func:`load_yaml`.
 
     ``what`` names the file's role in every message (``"cell file"`` →
     ``cell.yaml: cell file: expected a mapping ...``). ``empty_ok``: an empty file
-    (or one of comments only) gives ``{}``. ``note=False`` for a run's own state
+    (or one of comments only) gives ``{}``. ``blank_hint``: a file of nothing but
+    whitespace (a failed copy, a truncated write) is refused instead, the hint
+    ending the message; comments still count as content. ``note=False`` for a run's own state
     file that it rewrites (see the module docstring). Missing, a folder, garbled,
     or not a mapping → :class:`InputError` naming ``path``.
     """
     path = Path(path)
     _exists(path, what)
     source = f"{path}: {what}"
-    doc = _loads_yaml(_read_text(path, note, source), source)
+    text = _read_text(path, note, source)
+    if blank_hint is not None and not text.strip():
+        raise InputError(f"{source}: empty file ({blank_hint})")
+    doc = _loads_yaml(text, source)
     if doc is None and empty_ok:
         return {}
     return _mapping(doc, source, "mapping of fields")

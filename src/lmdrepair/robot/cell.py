@@ -301,10 +301,9 @@ def load_cell(path: str | os.PathLike | None = None) -> Cell:
 def read_cell_mapping(path: Path, what: str) -> dict:
     """A cell file's mapping. A file of comments only is the defaults on purpose; a file of zero
     bytes (a failed copy, a truncated write) is refused rather than read as the shipped cell."""
-    if path.is_file() and not path.read_bytes().strip():
-        raise InputError(f"{path}: {what}: empty file (write a comment in it to mean all defaults, or leave "
-                         "the option out for the shipped cell)")
-    return load_yaml_mapping(path, what, empty_ok=True)
+    return load_yaml_mapping(path, what, empty_ok=True,
+                             blank_hint="write a comment in it to mean all defaults, or leave the option out "
+                                        "for the shipped cell")
 
 
 def resolved_transforms(cell: Cell) -> dict:
