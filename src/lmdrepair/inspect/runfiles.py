@@ -468,21 +468,12 @@ class InspectionRun:
     meta: RunMeta
     angles: AngleLog
     tcp_poses: TcpPoseLog | None
+    calibration: CameraCalibration  # the camera the run was recorded with (``run.yaml``)
+    hand_eye: HandEyeCalibration | None  # camera on the TCP (``run.yaml``), None when not given
 
     @property
     def n_cycles(self) -> int:
         return len(self.meta.cycles)
-
-    @property
-    def calibration(self) -> CameraCalibration:
-        """The camera calibration the run was recorded with (from ``run.yaml``)."""
-        return CameraCalibration.from_dict(self.meta.camera.model_dump(exclude_none=True), str(self.folder / RUN_FILE))
-
-    @property
-    def hand_eye(self) -> HandEyeCalibration | None:
-        if self.meta.hand_eye is None:
-            return None
-        return hand_eye_from_dict(self.meta.hand_eye.model_dump(exclude_none=True), str(self.folder / RUN_FILE))
 
     @property
     def frame_size_px(self) -> tuple[int, int]:
@@ -539,8 +530,12 @@ def read_inspection_run(folder: str | os.PathLike, check_frames: bool = True) ->
                                            and np.array_equal(tcp.frame, angles.frame)):
             raise InputError(f"{folder / TCP_FILE}: {len(tcp)} rows do not match the angle log's {len(angles)} "
                              f"(cycle, frame) rows")
-    run = InspectionRun(folder, meta, angles, tcp)
-    run.calibration, run.hand_eye   # both checked now (a rigid mounting, a camera), not when first needed
+    # Both built (and so checked) here, not when first needed: a bad camera or mounting fails the read.
+    source = str(folder / RUN_FILE)
+    calibration = CameraCalibration.from_dict(meta.camera.model_dump(exclude_none=True), source)
+    hand_eye = (None if meta.hand_eye is None
+                else hand_eye_from_dict(meta.hand_eye.model_dump(exclude_none=True), source))
+    run = InspectionRun(folder, meta, angles, tcp, calibration, hand_eye)
     if check_frames:
         size = frame_size_of(meta)
         for c in meta.cycles:
