@@ -15,6 +15,7 @@ files give the same mutations. Exits 1 when any case is BAD.
 from __future__ import annotations
 
 import argparse
+import json
 import random
 import re
 import resource
@@ -48,7 +49,9 @@ def mutations(data: bytes, rng: random.Random) -> dict[str, bytes]:
 
 
 def cases(v: Path, cal: Path) -> list[tuple[str, str, object]]:
-    """``(name, file replaced, argv builder)``; a file under ``run/`` is replaced inside a copy of the run."""
+    """``(name, file replaced, argv builder)``; a file under ``run/`` (an inspection run) or ``review/`` (a run
+    folder stopped after localization) is replaced inside a copy of that folder. ``{O}`` is the output that
+    must not appear on a refusal; ``review`` writes into its run folder, so there the check is ``review/review``."""
     he, cam = v / "hand_eye.yaml", v / "camera.yaml"
     return [
         ("plan", "cloud.pcd", lambda f: ["plan", f, "--out", "{O}", "-q", "--no-figures"]),
@@ -74,6 +77,10 @@ def cases(v: Path, cal: Path) -> list[tuple[str, str, object]]:
         ("stitch angles.csv", "run/angles.csv", lambda f: ["inspect", "stitch", f, "-c", cam, "--out", "{O}"]),
         ("stitch tcp_poses.csv", "run/tcp_poses.csv", lambda f: ["inspect", "stitch", f, "-c", cam, "--out", "{O}"]),
         ("stitch run.yaml", "run/run.yaml", lambda f: ["inspect", "stitch", f, "-c", cam, "--out", "{O}"]),
+        ("stitch video", "run/cycle_00.avi", lambda f: ["inspect", "stitch", f, "-c", cam, "--out", "{O}"]),
+        ("review save", "regions.json", lambda f: ["review", "{R}", "--save", f]),
+        ("review defects.json", "review/localize/defects.json",
+         lambda f: ["review", f, "--save", v / "regions.json"]),
         ("hand-eye poses", "poses.csv", lambda f: ["inspect", "calibrate-hand-eye", cal / "images", "--poses", f,
                                                    "-c", cam, "--pattern", "11x6", "--square-mm", "14",
                                                    "--out", "{O}/he.yaml"]),
@@ -110,6 +117,11 @@ def main() -> int:
                       (demo / "robot_check/robot_cell.yaml", "robot_cell.yaml")]:
         shutil.copy(src, v / name)
     shutil.copytree(demo / "inspection_run/run", v / "run")
+    (v / "review").mkdir()
+    for part in ("manifest.json", "cell.yaml", "part.yaml", "localize", "map"):
+        (shutil.copytree if (demo / part).is_dir() else shutil.copy)(demo / part, v / "review" / part)
+    from lmdrepair.review.regions import review_state   # the page's own save of the regions as found
+    (v / "regions.json").write_text(json.dumps({"regions": review_state(v / "review")["regions"]}, indent=1))
     only = [s for s in a.only.split(",") if s]
     rng = random.Random(0)
     bad, runs = [], 0
@@ -122,15 +134,14 @@ def main() -> int:
             work = a.work / "case"
             shutil.rmtree(work, ignore_errors=True)
             work.mkdir()
-            if fname.startswith("run/"):
+            shutil.copytree(v / "review", work / "review")
+            folder = fname.split("/", 1)[0] if "/" in fname else None
+            if folder == "run":
                 shutil.copytree(v / "run", work / "run")
-                (work / fname).write_bytes(blob)
-                f = work / "run"
-            else:
-                f = work / fname
-                f.write_bytes(blob)
-            out = work / "out"
-            args = [str(x).replace("{O}", str(out)) for x in argv(f)]
+            (work / fname).write_bytes(blob)
+            f = work / folder if folder else work / fname
+            out = work / "review" / "review" if name.startswith("review") else work / "out"
+            args = [str(x).replace("{O}", str(out)).replace("{R}", str(work / "review")) for x in argv(f)]
             try:
                 p = subprocess.run([LMD, *args], capture_output=True, text=True, timeout=180, preexec_fn=_limit_memory)
                 rc, err = p.returncode, p.stderr

@@ -228,3 +228,30 @@ def test_partial_scan_roi_is_recorded(tmp_path):
     x0, y0, w, h = run.frame_roi_px
     assert (w, h) == (320, 40) and y0 == 70 and run.calibration.size == (320, 180)
     assert [f.shape for f in run.iter_frames(0)] == [(40, 320)] * 2
+
+
+@pytest.mark.parametrize("damage", ["truncated", "scrambled"])
+def test_damaged_video_is_one_line_without_ffmpeg_chatter(small_run, tmp_path, capfd, damage):
+    """FFmpeg prints its complaints to descriptor 2 itself; they go into the one error line instead, and a
+    video whose frames decode with errors is refused rather than stitched."""
+    r = _copy(small_run / "run", tmp_path / "run")
+    video = r / read_inspection_run(r, check_frames=False).meta.cycles[0].frames
+    data = bytearray(video.read_bytes())
+    if damage == "truncated":
+        data = data[: len(data) * 2 // 3]
+    else:   # every 7th byte of the middle third flipped: frame data the decoder chokes on
+        a, b = len(data) // 3, 2 * len(data) // 3
+        data[a:b:7] = bytes(x ^ 0x5A for x in data[a:b:7])
+    video.write_bytes(bytes(data))
+    rc = main(["inspect", "stitch", str(r), "-c", str(small_run / "camera.yaml"), "--out", str(tmp_path / "map")])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("error: ") and str(video) in err[0], err
+    assert "damaged video: the decoder reports bad data at frame" in err[0]
+    assert "@ 0x" not in err[0] and not (tmp_path / "map").exists()
+
+
+def test_decoder_lines_are_told_from_other_text():
+    from lmdrepair.io.native import split_decoder_lines
+
+    ff, rest = split_decoder_lines("[mjpeg @ 0x55d1a0] overread 8\nprogress 3/5\n[h264 @ 7f00aa] error y=3 x=2")
+    assert ff == "mjpeg: overread 8\nh264: error y=3 x=2" and rest == "progress 3/5"

@@ -53,7 +53,7 @@ from lmdrepair.errors import InputError, validated
 from lmdrepair.inspect.calibration import (CameraCalibration, HandEyeCalibration, _CameraFile, _HandEyeFile,
                                            hand_eye_from_dict)
 from lmdrepair.io.limits import MAX_AXIS_DEG, check_pose_rows
-from lmdrepair.io.native import quiet_call, reason
+from lmdrepair.io.native import captured, quiet_call, reason, split_decoder_lines
 from lmdrepair.io.safeload import load_yaml_mapping
 
 RUN_FILE = "run.yaml"
@@ -381,8 +381,32 @@ def _image_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
 
 
+def _decoded(path: Path, at: str, fn, *args):
+    """``fn(*args)`` on a video with FFmpeg's descriptor-2 complaints caught: any complaint about the
+    data refuses the video (one line naming it and ``at``: where the decoder was) rather than letting
+    a damaged frame into the map; other text written meanwhile is passed on."""
+    result, said = captured(fn, *args)
+    decoder, other = split_decoder_lines(said)
+    if other:
+        os.write(2, (other + "\n").encode())
+    if decoder:
+        raise InputError(f"{path}: damaged video: the decoder reports bad data {at}{reason(decoder)}; re-record "
+                         "this cycle or re-encode the file")
+    return result
+
+
+def _open_video(path: Path):
+    import cv2
+
+    cap = _decoded(path, "in its header", cv2.VideoCapture, str(path))
+    if not cap.isOpened():
+        raise InputError(f"{path}: OpenCV cannot open this video")
+    return cap
+
+
 def count_frames(path: str | os.PathLike) -> int:
-    """Number of frames in a video file or an image folder (without decoding them)."""
+    """Number of frames in a video file or an image folder (without decoding them where the
+    container has an index). A video the decoder reports as damaged is refused."""
     import cv2
 
     path = Path(path)
@@ -390,14 +414,12 @@ def count_frames(path: str | os.PathLike) -> int:
         return len(_image_files(path))
     if not path.exists():
         raise InputError(f"{path}: frames not found")
-    cap = cv2.VideoCapture(str(path))
+    cap = _open_video(path)
     try:
-        if not cap.isOpened():
-            raise InputError(f"{path}: OpenCV cannot open this video")
         n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        if n <= 0:  # containers without an index: count by grabbing (no decode)
+        if n <= 0:  # containers without an index: count by grabbing
             n = 0
-            while cap.grab():
+            while _decoded(path, f"at frame {n}", cap.grab):
                 n += 1
         return n
     finally:
@@ -440,13 +462,11 @@ def iter_frames(path: str | os.PathLike, grey: bool = True,
         return
     if not path.exists():
         raise InputError(f"{path}: file not found")
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise InputError(f"{path}: OpenCV cannot open this video")
+    cap = _open_video(path)
     try:
         n = 0
         while True:
-            ok, img = cap.read()
+            ok, img = _decoded(path, f"at frame {n}", cap.read)
             if not ok:
                 break
             n += 1

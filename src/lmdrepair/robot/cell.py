@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from lmdrepair.errors import InputError, ParameterError, validated
+from lmdrepair.errors import ParameterError, validated
 from lmdrepair.geometry.frames import pose_from_xyzwpr
 from lmdrepair.io.safeload import load_yaml_mapping
 from lmdrepair.robot.kinematics import R1000IA80F, OPWRobot
