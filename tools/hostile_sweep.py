@@ -5,7 +5,7 @@
 The inputs are the files of a finished ``make demo`` run (``--demo``) and a rendered calibration
 set (made in ``--work`` on the first run, about a minute). Each file is replaced, one at a time,
 by: empty, 2 kB of random bytes, its first half, one number changed to nan / inf / 1e308 / -1e6 /
-0 / +-90000, every number nan, its header line alone, its body without the header, three
+0 / +-90000 (a decimal one; an integer in a file without decimals), every such number nan, its header line alone, its body without the header, three
 copies of its first row, and UTF-16. A command must then exit 0, or exit 2 with exactly one
 ``error: ...`` line on stderr and no output; anything else (a traceback, a warning line, exit 1,
 a kill, more than 180 s, more than 6 GB of address space) is listed as BAD. Seeded: the same
@@ -27,18 +27,21 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 LMD = str(REPO / ".venv/bin/lmdrepair")
 NUMBER = re.compile(rb"(?<![A-Za-z_])-?\d+\.\d+")
+EMPTY_IS_VALID = {"detect val yolo label"}  # a YOLO label file of no lines: an image with no defect
+INTEGER = re.compile(rb"(?<![A-Za-z_\d])-?\d+(?![\d.])")  # for files without decimals (Pascal VOC boxes)
 
 
 def mutations(data: bytes, rng: random.Random) -> dict[str, bytes]:
     """The mutated copies of one file, by name."""
     out = {"empty": b"", "garbage": bytes(rng.getrandbits(8) for _ in range(2048)), "half": data[: len(data) // 2]}
-    nums = list(NUMBER.finditer(data))
+    number = NUMBER if NUMBER.search(data) else INTEGER
+    nums = list(number.finditer(data))
     if nums:
         for tag, rep in [("nan", b"nan"), ("inf", b"inf"), ("1e308", b"1e308"), ("neg", b"-1e6"), ("zero", b"0.0"),
                          ("big", b"90000.0"), ("negbig", b"-90000.0")]:
             m = nums[rng.randrange(len(nums))]
             out[tag] = data[: m.start()] + rep + data[m.end():]
-        out["allnan"] = NUMBER.sub(b"nan", data)
+        out["allnan"] = number.sub(b"nan", data)
     if b"\n" in data:
         first, rest = data.split(b"\n", 1)
         out["header_only"] = first + b"\n"
@@ -84,6 +87,18 @@ def cases(v: Path, cal: Path) -> list[tuple[str, str, object]]:
         ("hand-eye poses", "poses.csv", lambda f: ["inspect", "calibrate-hand-eye", cal / "images", "--poses", f,
                                                    "-c", cam, "--pattern", "11x6", "--square-mm", "14",
                                                    "--out", "{O}/he.yaml"]),
+        ("detect val annotation", "neu/annotations/patches_1.xml",
+         lambda f: ["detect", "val", f, "--out", "{O}"]),
+        ("detect val image", "neu/images/patches_1.jpg", lambda f: ["detect", "val", f, "--out", "{O}"]),
+        ("detect dataset annotation", "neu/annotations/scratches_1.xml",
+         lambda f: ["detect", "dataset", f, "--out", "{O}", "--split", "0.5,0.25,0.25"]),
+        ("detect val yolo label", f"yolo/labels/test/{sorted((v / 'yolo/labels/test').glob('*.txt'))[0].name}",
+         lambda f: ["detect", "val", f, "--out", "{O}"]),
+        ("detect val data.yaml", "yolo/data.yaml", lambda f: ["detect", "val", f, "--out", "{O}"]),
+        ("detect val map mask", "maps/masks/map_000005.png", lambda f: ["detect", "val", f, "--out", "{O}"]),
+        ("detect val map truth", "maps/truth/map_000005.json", lambda f: ["detect", "val", f, "--out", "{O}"]),
+        ("detect dataset mask json", "maps/masks/map_000005.json",
+         lambda f: ["detect", "dataset", f, "--out", "{O}", "--split", "0.5,0.5,0"]),
         ("sim clad toolpaths", "toolpaths.csv", lambda f: ["sim", "clad", f, "--cloud", v / "cloud.pcd",
                                                            "--plan", v / "plan.json", "--out", "{O}"]),
     ]
@@ -97,6 +112,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--demo", type=Path, default=REPO / "out/demo", help="a finished `make demo` run folder")
     ap.add_argument("--work", type=Path, default=Path("/tmp/hostile"), help="scratch folder (replaced)")
+    ap.add_argument("--neu", type=Path, default=REPO.parent / "shared/datasets/neu-det", help="NEU-DET folder")
     ap.add_argument("--only", default="", help="comma-separated substrings of case names to run")
     a = ap.parse_args()
     demo = a.demo
@@ -106,6 +122,10 @@ def main() -> int:
     if not (cal / "poses.csv").is_file():
         a.work.mkdir(parents=True, exist_ok=True)
         subprocess.run([LMD, "sim", "calibration-set", "--out", str(cal)], check=True, capture_output=True)
+    maps = a.work / "maps"
+    if not (maps / "truth").is_dir():
+        subprocess.run([LMD, "sim", "map-set", "-o", str(maps), "--count", "2", "--seed", "5"], check=True,
+                       capture_output=True)
     v = a.work / "valid"
     shutil.rmtree(v, ignore_errors=True)
     v.mkdir(parents=True)
@@ -117,6 +137,16 @@ def main() -> int:
                       (demo / "robot_check/robot_cell.yaml", "robot_cell.yaml")]:
         shutil.copy(src, v / name)
     shutil.copytree(demo / "inspection_run/run", v / "run")
+    shutil.copytree(maps, v / "maps")
+    for kind in ("crazing", "inclusion", "patches", "pitted_surface", "rolled-in_scale", "scratches"):
+        for i in (1, 2):   # two of each NEU-DET class: detect val and detect dataset on a real layout
+            for sub, ext in (("images", "jpg"), ("annotations", "xml")):
+                (v / "neu" / sub).mkdir(parents=True, exist_ok=True)
+                shutil.copy(a.neu / sub / f"{kind}_{i}.{ext}", v / "neu" / sub)
+    subprocess.run([LMD, "detect", "dataset", str(v / "neu"), "--out", str(v / "yolo"), "--split", "0.5,0,0.5"],
+                   check=True, capture_output=True)
+    data_yaml = (v / "yolo/data.yaml").read_text()   # relative, so that a copy of the folder reads its own files
+    (v / "yolo/data.yaml").write_text(re.sub(r"(?m)^path: .*$", "path: .", data_yaml))
     (v / "review").mkdir()
     for part in ("manifest.json", "cell.yaml", "part.yaml", "localize", "map"):
         (shutil.copytree if (demo / part).is_dir() else shutil.copy)(demo / part, v / "review" / part)
@@ -136,8 +166,8 @@ def main() -> int:
             work.mkdir()
             shutil.copytree(v / "review", work / "review")
             folder = fname.split("/", 1)[0] if "/" in fname else None
-            if folder == "run":
-                shutil.copytree(v / "run", work / "run")
+            if folder not in (None, "review"):
+                shutil.copytree(v / folder, work / folder)
             (work / fname).write_bytes(blob)
             f = work / folder if folder else work / fname
             out = work / "review" / "review" if name.startswith("review") else work / "out"
@@ -149,7 +179,7 @@ def main() -> int:
                 rc, err = "timeout", ""
             runs += 1
             lines = err.strip().splitlines()
-            ok = (rc == 0 and tag != "empty") or (rc == 2 and len(lines) == 1 and lines[0].startswith("error: ")
+            ok = (rc == 0 and (tag != "empty" or name in EMPTY_IS_VALID)) or (rc == 2 and len(lines) == 1 and lines[0].startswith("error: ")
                                                   and not out.exists())
             ok = ok and (rc == 0 or tag != "valid") and "Traceback" not in err
             print(f"{'ok ' if ok else 'BAD'} {name:24s} {tag:12s} rc={rc} {lines[-1][:140] if lines else ''}",

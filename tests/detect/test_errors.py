@@ -107,3 +107,61 @@ def test_tiles_that_would_ask_for_gigabytes_are_refused(tmp_path, data_dir, caps
                     str(tmp_path / "o"), *args], capsys)
     assert rc == 2 and err.startswith("error: ") and needle in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("box, needle", [
+    (("nan", 1, 5, 5), "not a finite number"),
+    ((1, 1, "inf", 5), "not a finite number"),
+    ((8, 1, 5, 5), "xmax < xmin"),
+    ((-90000, 1, 5, 5), "more than an image beyond"),
+    ((1, 1, 5, 90000), "more than an image beyond"),
+])
+def test_garbled_voc_box_is_refused_not_dropped(tmp_path, data_dir, capsys, box, needle):
+    """A box that is no box would have been clipped away silently (a label lost); a small overshoot
+    past the edge, as annotation tools write, is still clipped."""
+    import cv2
+
+    src = tmp_path / "neu"
+    (src / "images").mkdir(parents=True)
+    cv2.imwrite(str(src / "images" / "crazing_1.jpg"), np.zeros((20, 20), np.uint8))
+    write_voc(src, "crazing_1", 20, 20, [("crazing", 1, 1, 21, 20), ("crazing", *box)])
+    rc, err = _run(["detect", "dataset", str(src), "--out", str(tmp_path / "y")], capsys)
+    assert rc == 2 and "crazing_1.xml: object 1 ('crazing')" in err and needle in err and err.count("\n") == 1
+    assert not (tmp_path / "y").exists()
+    write_voc(src, "crazing_1", 20, 20, [("crazing", 1, 1, 21, 20)])
+    assert _run(["detect", "dataset", str(src), "--out", str(tmp_path / "y"), "--split", "1,0,0"], capsys)[0] == 0
+
+
+def _yolo_folder(root, names_yaml: str, label: str):
+    import cv2
+
+    (root / "images/test").mkdir(parents=True)
+    (root / "labels/test").mkdir(parents=True)
+    cv2.imwrite(str(root / "images/test/a.jpg"), np.zeros((20, 20), np.uint8))
+    (root / "labels/test/a.txt").write_text(label)
+    (root / "data.yaml").write_text(f"path: .\ntest: images/test\nnames:\n{names_yaml}")
+    return root
+
+
+@pytest.mark.parametrize("names, label, needle", [
+    ("  0: a\n  1: b\n", "0 nan 0.5 0.2 0.2\n", "a.txt:1: coordinates must be finite and normalised"),
+    ("  0: a\n  1: b\n", "0 0.5 0.5 0.2 0.2\n1 0.5 1.7 0.2 0.2\n", "a.txt:2: coordinates must be finite"),
+    ("  0: a\n  1: b\n", "0 0.5 0.5 0.0 0.2\n", "a.txt:1: a box of no width or height"),
+    ("  0: a\n  7: b\n", "0 0.5 0.5 0.2 0.2\n", "names: the keys must be the class ids 0..1"),
+    ("  0: a\n  nan: b\n", "0 0.5 0.5 0.2 0.2\n", "names: the keys must be the class ids 0..1"),
+    ("  - a\n  - 3\n", "0 0.5 0.5 0.2 0.2\n", "names must be a non-empty list"),
+])
+def test_garbled_yolo_dataset_is_refused(tmp_path, data_dir, capsys, names, label, needle):
+    """Before: a nan label was kept as a nan box, ids keyed 0 and 7 shifted class b to id 1 unnoticed,
+    and a key that sorts against ints ('nan') was a traceback."""
+    root = _yolo_folder(tmp_path / "y", names, label)
+    rc, err = _run(["detect", "val", str(root), "--model", str(data_dir / "tiny_det.onnx"), "--out",
+                    str(tmp_path / "o")], capsys)
+    assert rc == 2 and needle in err and err.count("\n") == 1, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_empty_yolo_label_is_an_image_without_defects(tmp_path, data_dir, capsys):
+    root = _yolo_folder(tmp_path / "y", "  - a\n", "")
+    rc, err = _run(["detect", "val", str(root), "--model", str(data_dir / "tiny_det.onnx")], capsys)
+    assert rc == 0, err

@@ -20,6 +20,7 @@ the seed and fractions). Images are copied, never linked.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -97,9 +98,25 @@ def read_voc(xml_path: str | Path, classes: Sequence[str]) -> tuple[int, int, np
             box = [float(bb.findtext(k)) for k in ("xmin", "ymin", "xmax", "ymax")]
         except (AttributeError, TypeError, ValueError):
             raise InputError(f"{xml_path}: object {name!r} has no valid <bndbox>") from None
+        _check_voc_box(xml_path, len(boxes), name, box, width, height)
         boxes.append(box)
         cls.append(classes.index(name))
     return width, height, np.asarray(boxes, np.float64).reshape(-1, 4), np.asarray(cls, np.int64)
+
+
+def _check_voc_box(xml_path: Path, i: int, name: str, box: list[float], width: int, height: int) -> None:
+    """A garbled box is refused, naming the file and object: a box a little past the image edge is
+    clipped by the reader (annotation tools round outwards), but one that is not finite, inverted, or
+    reaching more than a whole image beyond its edges is no box at all, and dropping it would lose a
+    label silently."""
+    where = f"{xml_path}: object {i} ({name!r}) <bndbox> {box}"
+    if not all(math.isfinite(v) for v in box):
+        raise InputError(f"{where}: not a finite number")
+    if box[2] < box[0] or box[3] < box[1]:
+        raise InputError(f"{where}: xmax < xmin or ymax < ymin")
+    if width > 0 and height > 0 and (min(box[0], box[1]) < -max(width, height)
+                                     or box[2] > 2 * width or box[3] > 2 * height):
+        raise InputError(f"{where}: more than an image beyond the {width} x {height} px image")
 
 
 def image_size(path: Path) -> tuple[int, int]:

@@ -28,9 +28,16 @@ from lmdrepair.io.safeload import load_yaml_mapping
 
 
 def read_yolo_labels(label: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    """One YOLO label file → ``(boxes (N, 4) px, classes (N,), polygons)`` for a W×H image."""
+    """One YOLO label file → ``(boxes (N, 4) px, classes (N,), polygons)`` for a W×H image.
+
+    Values are normalised to the image (0..1, as ultralytics requires); a value that is not finite,
+    lies outside 0..1, or a box of no width or height is refused naming the line."""
     boxes, cls, polys = [], [], []
-    for k, line in enumerate(label.read_text().splitlines()):
+    try:
+        text = label.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{label}: not UTF-8 text (byte {exc.start})") from None
+    for k, line in enumerate(text.splitlines()):
         v = line.split()
         if not v:
             continue
@@ -38,6 +45,10 @@ def read_yolo_labels(label: Path, width: int, height: int) -> tuple[np.ndarray, 
             c, vals = int(v[0]), np.asarray(v[1:], np.float64)
         except ValueError:
             raise InputError(f"{label}:{k + 1}: not a YOLO label line") from None
+        if not (np.isfinite(vals).all() and (vals >= -1e-6).all() and (vals <= 1 + 1e-6).all()):
+            raise InputError(f"{label}:{k + 1}: coordinates must be finite and normalised to 0..1, got {line.strip()[:80]}")
+        if len(vals) == 4 and (vals[2] <= 0 or vals[3] <= 0):
+            raise InputError(f"{label}:{k + 1}: a box of no width or height")
         if len(vals) == 4:
             xc, yc, w, h = vals * [width, height, width, height]
             boxes.append([xc - w / 2, yc - h / 2, xc + w / 2, yc + h / 2])
@@ -71,6 +82,23 @@ def load_yolo_folder(images_dir: Path, labels_dir: Path, names: list[str]) -> li
     return anns
 
 
+def _yolo_names(data: dict, data_yaml: Path) -> list[str]:
+    """``names`` of a data.yaml as a list indexed by class id: a list of strings, or a mapping whose keys
+    are exactly the ids 0..n-1 (a mapping with other keys would shift every class silently)."""
+    if "names" not in data:
+        raise InputError(f"{data_yaml}: not a YOLO data.yaml (needs names)")
+    names = data["names"]
+    if isinstance(names, dict):
+        keys = list(names)
+        if sorted(keys, key=repr) != sorted(range(len(keys)), key=repr) or any(isinstance(k, bool) for k in keys):
+            raise InputError(f"{data_yaml}: names: the keys must be the class ids 0..{len(keys) - 1}, got "
+                             f"{', '.join(repr(k) for k in keys[:8])}")
+        names = [names[k] for k in range(len(keys))]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) and n.strip() for n in names):
+        raise InputError(f"{data_yaml}: names must be a non-empty list (or id → name mapping) of class names")
+    return names
+
+
 def load_ground_truth(src: str | Path, split: str = "test") -> tuple[list[Annotation], list[str]]:
     """Any supported labelled folder (see module docstring) → annotations and class names."""
     src = Path(src)
@@ -79,11 +107,10 @@ def load_ground_truth(src: str | Path, split: str = "test") -> tuple[list[Annota
     data_yaml = src if src.is_file() else src / "data.yaml"
     if data_yaml.is_file():
         data = load_yaml_mapping(data_yaml, "YOLO data.yaml")
-        try:
-            names = data["names"]
-        except KeyError:
-            raise InputError(f"{data_yaml}: not a YOLO data.yaml (needs names)") from None
-        names = [names[k] for k in sorted(names)] if isinstance(names, dict) else list(names)
+        names = _yolo_names(data, data_yaml)
+        for key in ("path", split):
+            if data.get(key) is not None and not isinstance(data[key], str):
+                raise InputError(f"{data_yaml}: {key} must be a folder name, got {data[key]!r}")
         root = Path(data.get("path") or data_yaml.parent)
         if not root.is_absolute():
             root = data_yaml.parent / root
