@@ -110,6 +110,29 @@ def test_garbled_truth_is_named(tmp_path):
         load_map_truth(src / "images" / "m0.png", src / "masks", src / "truth")
 
 
+@pytest.mark.parametrize("edit, needle", [
+    ({"px_per_mm": 1e308}, r"px_per_mm 1e\+308 is not a map scale"),
+    ({"px_per_mm": -3.0}, "is not a map scale"),
+    ({"width_px": 90000}, "width_px 90000 but the mask m0.png is 300 px wide"),
+])
+def test_truth_of_no_map_is_refused(tmp_path, edit, needle):
+    src = _mask_folder(tmp_path / "maps", [[(20, 10, 60, 50)]])
+    t = json.loads((src / "truth" / "m0.json").read_text())
+    (src / "truth" / "m0.json").write_text(json.dumps(dict(t, **edit)))
+    with pytest.raises(InputError, match=needle):
+        load_map_truth(src / "images" / "m0.png", src / "masks", src / "truth")
+
+
+def test_damaged_mask_is_one_line_with_the_decoder_reason(tmp_path, capfd):
+    """OpenCV's own log line (with a timestamp in it) went to stderr beside ours."""
+    src = _mask_folder(tmp_path / "maps", [[(20, 10, 60, 50)]])
+    png = (src / "masks" / "m0.png").read_bytes()
+    (src / "masks" / "m0.png").write_bytes(png[:8] + png[33:])  # the IHDR chunk cut out
+    with pytest.raises(InputError, match=r"m0.png: not a readable mask \(OpenCV: IHDR chunk shall be first"):
+        load_map_truth(src / "images" / "m0.png", src / "masks", src / "truth")
+    assert capfd.readouterr().err == ""
+
+
 def test_sweep_rows_threshold_choice_and_ap_by_hand():
     from lmdrepair.detect.mapval import choose_threshold, interpolated_ap, sweep_rows
 

@@ -341,9 +341,7 @@ def load_mask_folder(
     if not 0.0 <= empty_fraction <= 1.0:
         raise ParameterError(f"empty_fraction must lie in 0..1, got {empty_fraction}")
     keep_rng = np.random.default_rng(seed)
-    import cv2
-
-    from lmdrepair.detect.imageio import read_image
+    from lmdrepair.detect.imageio import read_image, read_label_image
 
     src = Path(src)
     mask_dir = src / "masks"
@@ -354,11 +352,7 @@ def load_mask_folder(
         if not mpath.is_file():
             raise InputError(f"{p}: image has no mask {mpath}")
         img = read_image(p, color=True)
-        mask = cv2.imread(str(mpath), cv2.IMREAD_UNCHANGED)
-        if mask is None or mask.size == 0:
-            raise InputError(f"{mpath}: unreadable or empty mask")
-        if mask.ndim == 3:
-            mask = mask[..., 0]
+        mask = read_label_image(mpath)
         if mask.shape != img.shape[:2]:
             raise InputError(f"{mpath}: mask size {mask.shape[::-1]} differs from image {img.shape[1::-1]}")
         names = {}

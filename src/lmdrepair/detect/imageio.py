@@ -40,6 +40,41 @@ def check_image_size(path: str | Path) -> None:
                          "(raise it with LMDREPAIR_MAX_IMAGE_PIXELS)")
 
 
+def read_label_image(path: str | Path, what: str = "mask") -> np.ndarray:
+    """Read an instance-label image (a mask: 0 background, 1..n instance ids) → (H, W) as stored,
+    8 or 16 bit, never rescaled. Errors as :func:`read_image`, naming the file as ``what``."""
+    img = _decode(Path(path), what)
+    if img.ndim == 3:
+        img = img[..., 0]
+    if img.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"{path}: {what} of {img.dtype} pixels (expected 8- or 16-bit instance ids)")
+    return img
+
+
+def _decode(path: Path, what: str) -> np.ndarray:
+    """The file's pixels, unchanged; one :class:`InputError` naming the file (decoder reason folded in)."""
+    import cv2
+
+    from lmdrepair.io.atomic import note_input
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such {what} file")
+    note_input(path)
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: empty {what} file")
+    check_image_size(path)
+    data = np.fromfile(path, np.uint8)
+    try:
+        img, said = quiet_call(cv2.imdecode, data, cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        img, said = None, ""
+    if img is None:
+        raise InputError(f"{path}: not a readable {what}{reason(said)}")
+    if img.size == 0 or img.shape[0] == 0 or img.shape[1] == 0:
+        raise InputError(f"{path}: {what} has no pixels")
+    return img
+
+
 def read_image(path: str | Path, color: bool = True) -> np.ndarray:
     """Read an image file → (H, W, 3) uint8 BGR (``color``) or (H, W) uint8 gray.
 
@@ -49,24 +84,7 @@ def read_image(path: str | Path, color: bool = True) -> np.ndarray:
     """
     import cv2
 
-    from lmdrepair.io.atomic import note_input
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such image file")
-    note_input(path)
-    if path.stat().st_size == 0:
-        raise InputError(f"{path}: empty image file")
-    check_image_size(path)
-    data = np.fromfile(path, np.uint8)
-    try:
-        img, said = quiet_call(cv2.imdecode, data, cv2.IMREAD_UNCHANGED)
-    except cv2.error:
-        img, said = None, ""
-    if img is None:
-        raise InputError(f"{path}: not a readable image{reason(said)}")
-    if img.size == 0 or img.shape[0] == 0 or img.shape[1] == 0:
-        raise InputError(f"{path}: image has no pixels")
+    img = _decode(Path(path), "image")
     if img.dtype == np.uint16:
         img = (img / 257).astype(np.uint8)
     elif img.dtype != np.uint8:

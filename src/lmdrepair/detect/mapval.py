@@ -30,7 +30,7 @@ from typing import Callable
 import numpy as np
 
 from lmdrepair.detect.dataset import list_images
-from lmdrepair.detect.imageio import read_image
+from lmdrepair.detect.imageio import read_image, read_label_image
 from lmdrepair.detect.metrics import IOU_THRESHOLDS, ImageResult, match_image
 from lmdrepair.detect.onnx import Detections, OnnxDetector, box_iou
 from lmdrepair.errors import InputError
@@ -82,18 +82,15 @@ class MapTruth:
     full_turn: bool
 
 
+MAX_MAP_PX_PER_MM = 100.0  # as a run cell's camera.map_px_per_mm: 0.01 mm pixels, far finer than any map here
+
+
 def load_map_truth(image: Path, masks_dir: Path, truth_dir: Path) -> MapTruth:
     """Read one map's label image (and truth JSON when present)."""
-    import cv2
-
     mpath = masks_dir / f"{image.stem}.png"
     if not mpath.is_file():
         raise InputError(f"{image}: image has no mask {mpath}")
-    labels = cv2.imread(str(mpath), cv2.IMREAD_UNCHANGED)
-    if labels is None or labels.size == 0:
-        raise InputError(f"{mpath}: unreadable or empty mask")
-    if labels.ndim == 3:
-        labels = labels[..., 0]
+    labels = read_label_image(mpath)
     ids = np.array([i for i in np.unique(labels) if i != 0], np.int64)
     boxes = []
     for i in ids:
@@ -114,6 +111,11 @@ def load_map_truth(image: Path, masks_dir: Path, truth_dir: Path) -> MapTruth:
                 {i + 1: kind for i, kind in kind_of.items()}
         except (KeyError, TypeError, ValueError, AttributeError):
             raise InputError(f"{tpath}: garbled map truth (needs px_per_mm, radius_mm, width_px)") from None
+        if not (math.isfinite(ppm) and 0 < ppm <= MAX_MAP_PX_PER_MM):
+            raise InputError(f"{tpath}: px_per_mm {ppm} is not a map scale (0 < px_per_mm <= {MAX_MAP_PX_PER_MM})")
+        if t["width_px"] != labels.shape[1]:
+            raise InputError(f"{tpath}: width_px {t['width_px']} but the mask {mpath.name} is {labels.shape[1]} px "
+                             "wide: the truth of another map?")
         kinds = [by_id.get(int(i), "damage") for i in ids]
     return MapTruth(image, ids, np.asarray(boxes, np.float64).reshape(-1, 4), kinds, labels, ppm, full_turn)
 

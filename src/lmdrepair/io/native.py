@@ -76,10 +76,18 @@ def split_decoder_lines(text: str) -> tuple[str, str]:
     return "\n".join(ff), "\n".join(rest)
 
 
+_OPENCV_LOG = re.compile(r"^\[\s*(?:ERROR|WARN|INFO)[^\]]*\]\s*(?:global\s+)?\S+:\d+\s+\S+\s+")
+
+
 def reason(text: str) -> str:
-    """The library's last complaint as `` (libpng error: ...)``, or "" when it said nothing."""
+    """The library's last complaint as `` (libpng error: ...)``, or "" when it said nothing. OpenCV's own
+    log prefix (``[ERROR:0@0.108] global grfmt_png.cpp:296 readHeader``, a timestamp in it) becomes
+    ``OpenCV:``, so that the same file gives the same message."""
     lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    return f" ({lines[-1][:160]})" if lines else ""
+    if not lines:
+        return ""
+    last = _OPENCV_LOG.sub("OpenCV: ", lines[-1])
+    return f" ({last[:160]})"
 
 
 __all__ = ["captured", "quiet_call", "reason", "split_decoder_lines"]

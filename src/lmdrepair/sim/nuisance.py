@@ -341,10 +341,9 @@ def _neu_texture(ctx: _Ctx, rng, prefix: str) -> tuple[np.ndarray, str]:
     p = files[int(rng.integers(0, len(files)))]
     key = ("img", p.name)
     if key not in ctx._tex_cache:
-        g = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-        if g is None or g.size == 0:
-            raise InputError(f"{p}: unreadable texture image")
-        g = g.astype(np.float32)
+        from lmdrepair.detect.imageio import read_image
+
+        g = read_image(p, color=False).astype(np.float32)  # a user's NEU-DET folder: one line if damaged
         hp = g - cv2.GaussianBlur(g, (0, 0), 12)  # drop the strip's illumination, keep the texture
         ctx._tex_cache[key] = hp / (hp.std() + 1e-6)
     return ctx._tex_cache[key], p.stem
