@@ -58,6 +58,8 @@ def cases(v: Path, cal: Path) -> list[tuple[str, str, object]]:
     he, cam = v / "hand_eye.yaml", v / "camera.yaml"
     return [
         ("plan", "cloud.pcd", lambda f: ["plan", f, "--out", "{O}", "-q", "--no-figures"]),
+        ("plan config", "plan_config.yaml", lambda f: ["plan", v / "cloud.pcd", "-c", f, "--out", "{O}", "-q",
+                                                       "--no-figures"]),
         ("robot check toolpaths", "toolpaths.csv",
          lambda f: ["robot", "check", f, "--out", "{O}", "--no-figures", "--plan", v / "plan.json"]),
         ("robot check cell", "robot_cell.yaml",
@@ -138,6 +140,8 @@ def main() -> int:
         shutil.copy(src, v / name)
     shutil.copytree(demo / "inspection_run/run", v / "run")
     shutil.copytree(maps, v / "maps")
+    params = json.loads((v / "plan.json").read_text())["parameters"]   # the demo plan's own, as a --config file
+    (v / "plan_config.yaml").write_text("".join(f"{k}: {json.dumps(x)}\n" for k, x in params.items() if x is not None))
     for kind in ("crazing", "inclusion", "patches", "pitted_surface", "rolled-in_scale", "scratches"):
         for i in (1, 2):   # two of each NEU-DET class: detect val and detect dataset on a real layout
             for sub, ext in (("images", "jpg"), ("annotations", "xml")):

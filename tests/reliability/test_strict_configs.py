@@ -205,6 +205,22 @@ def test_a_good_file_still_reads(tmp_path):
     assert load_part(case_files("small")[1]).length_mm > 0
 
 
+@pytest.mark.parametrize("kind", ["cell", "plan"])
+def test_zero_bytes_is_refused_a_comment_is_all_defaults(kind, tmp_path):
+    """A config of zero bytes is a failed copy more often than a wish for the defaults: refused, naming
+    the file; one comment line says 'all defaults' on purpose."""
+    from lmdrepair.plan.config import load_config
+    from lmdrepair.robot.cell import load_cell
+
+    read = load_cell if kind == "cell" else load_config
+    with pytest.raises(InputError, match="empty file .write a comment in it to mean all defaults"):
+        read(_write(tmp_path, "zero.yaml", b""))
+    with pytest.raises(InputError, match="empty file"):
+        read(_write(tmp_path, "blank.yaml", b"  \n\n"))
+    assert read(_write(tmp_path, "defaults.yaml", b"# all defaults\n")) == read(None if kind == "plan" else
+                                                                             _write(tmp_path, "c.yaml", b"#\n"))
+
+
 # ------------------------------------------------------------------ review saves (a file and an HTTP body)
 def _review_run(tmp_path):
     """The least run folder the review page accepts: a localization with no detections and a map."""

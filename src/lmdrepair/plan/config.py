@@ -8,13 +8,11 @@ from __future__ import annotations
 
 import enum
 import os
-from pathlib import Path
 from typing import Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from lmdrepair.errors import InputError, ParameterError, validated
+from lmdrepair.errors import ParameterError, validated
 from lmdrepair.geometry.coords import ProcessingSystem
 
 
@@ -119,21 +117,13 @@ def make_config(values: dict, source: str = "parameters") -> RepairConfig:
 
 
 def read_config_values(path: str | os.PathLike) -> dict:
-    """The parameter mapping of a YAML file, unvalidated."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such config file")
-    try:
-        from lmdrepair.io.safeload import load_yaml  # strict: UTF-8, unique keys, depth (issue 8)
+    """The parameter mapping of a YAML file, unvalidated (read strictly: UTF-8, unique keys, depth).
 
-        loaded = load_yaml(path)
-    except yaml.YAMLError as exc:
-        raise InputError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if loaded is None:
-        return {}
-    if not isinstance(loaded, dict):
-        raise InputError(f"{path}: expected a mapping of parameter names to values")
-    return loaded
+    A file of comments only is all defaults; a file of zero bytes (a failed copy) is refused."""
+    from lmdrepair.io.safeload import load_yaml_mapping
+
+    return load_yaml_mapping(path, "plan config", empty_ok=True,
+                             blank_hint="write a comment in it to mean all defaults, or leave out --config")
 
 
 def load_config(*paths: str | os.PathLike | None, overrides: dict | None = None) -> RepairConfig:
