@@ -101,6 +101,10 @@ def cases(v: Path, cal: Path) -> list[tuple[str, str, object]]:
         ("detect val map truth", "maps/truth/map_000005.json", lambda f: ["detect", "val", f, "--out", "{O}"]),
         ("detect dataset mask json", "maps/masks/map_000005.json",
          lambda f: ["detect", "dataset", f, "--out", "{O}", "--split", "0.5,0.5,0"]),
+        ("sim tof-scan plan", "tof_plan.yaml", lambda f: ["sim", "tof-scan", "-p", "small", "--plan", f,
+                                                          "--out", "{O}/r.csv"]),
+        ("sim inspect plan", "inspection_plan.yaml", lambda f: ["sim", "inspect", "-p", "small", "--plan", f,
+                                                                "--out", "{O}", "--max-frames", "4"]),
         ("sim clad toolpaths", "toolpaths.csv", lambda f: ["sim", "clad", f, "--cloud", v / "cloud.pcd",
                                                            "--plan", v / "plan.json", "--out", "{O}"]),
     ]
@@ -136,7 +140,9 @@ def main() -> int:
                       (demo / "map/spatial_map.json", "spatial_map.json"), (demo / "tof_scan/region_1.csv", "tof.csv"),
                       (cal / "truth/hand_eye_true.yaml", "hand_eye.yaml"), (cal / "truth/camera_true.yaml", "camera.yaml"),
                       (demo / "localize/defects.json", "defects.json"), (cal / "poses.csv", "poses.csv"),
-                      (demo / "robot_check/robot_cell.yaml", "robot_cell.yaml")]:
+                      (demo / "robot_check/robot_cell.yaml", "robot_cell.yaml"),
+                      (demo / "tof_plan/region_1/tof_plan.yaml", "tof_plan.yaml"),
+                      (demo / "inspection_plan/inspection_plan.yaml", "inspection_plan.yaml")]:
         shutil.copy(src, v / name)
     shutil.copytree(demo / "inspection_run/run", v / "run")
     shutil.copytree(maps, v / "maps")

@@ -121,3 +121,26 @@ def test_plan_covers_the_part_and_puts_the_camera_at_the_standoff(length, radius
         cam = (pose_from_xyzwpr(*row[:6]) @ T)[:3, 3]
         assert math.hypot(cam[0], cam[1]) == pytest.approx(radius + standoff, rel=1e-12, abs=1e-9)
         assert (math.degrees(math.atan2(cam[1], cam[0])) - th + 180) % 360 - 180 == pytest.approx(0, abs=1e-9)
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda d: d["cycles"][0]["targets"][3].pop(), r"cycles.0.targets: expected rows of 8 numbers"),
+    (lambda d: d["cycles"][0]["targets"][2].__setitem__(0, 1e308), r"cycles.0.targets.2: x_mm 1e\+308 is beyond"),
+    (lambda d: d["cycles"][0]["targets"][1].__setitem__(7, -1e6), r"cycles.0.targets.1: j2_deg -1e\+06 is beyond"),
+    (lambda d: d["summary"].__setitem__("fps", 1e300), r"summary.fps: 1e\+300 is beyond"),
+    (lambda d: d["summary"].__setitem__("fps", 5000.0), r"summary.fps: 5000 is beyond a camera's 1000"),
+    (lambda d: d["summary"].__setitem__("speed_deg_s", 0.0), r"summary.speed_deg_s: 0 must be positive"),
+    (lambda d: d["summary"].__setitem__("radius_mm", "thirty"), r"summary.radius_mm: 'thirty' is not a finite"),
+])
+def test_an_inspection_plan_no_cell_can_run_is_refused(tmp_path, edit, needle):
+    """Before: a ragged row was a numpy traceback, a frame rate of 1e300 a pydantic dump; targets at 1e308 mm
+    were executed."""
+    from lmdrepair.errors import InputError
+    from lmdrepair.inspect.scan_plan import write_inspection_plan
+
+    out = write_inspection_plan(tmp_path / "p", plan_inspection(450, 47.5, THESIS_CAM, T_TC), figure=False)
+    doc = yaml.safe_load((out / "inspection_plan.yaml").read_text())
+    edit(doc)
+    (out / "inspection_plan.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError, match=needle):
+        read_inspection_plan(out)

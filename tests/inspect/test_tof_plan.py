@@ -187,3 +187,40 @@ def test_polygon_margin_is_an_offset_on_every_side(tmp_path):
     assert not grown.contains(Point(40, 36.8)) and not grown.contains(Point(40, 47.2))
     # ... and runs 3 mm beyond each end
     assert arc.min() == pytest.approx(17.0, abs=0.05) and arc.max() == pytest.approx(63.0, abs=0.05)
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda d: d["targets"][1].pop(), "targets must be rows of 13 numbers"),
+    (lambda d: d["targets"][0].__setitem__(5, 1e308), r"targets.0: x_mm 1e\+308 is beyond"),
+    (lambda d: d["targets"][2].__setitem__(12, 9e9), r"targets.2: j2_deg 9e\+09 is beyond"),
+    (lambda d: d["summary"].__setitem__("sampling_rate_hz", 0), "summary.sampling_rate_hz: 0 must be a positive"),
+    (lambda d: d["summary"].__setitem__("scan_speed_deg_s", 1e300), "summary.scan_speed_deg_s: 1e.300 must be"),
+])
+def test_a_tof_plan_no_cell_can_run_is_refused(tmp_path, edit, needle):
+    """Before: a target at 1e308 mm made `sim tof-scan` overflow (a traceback)."""
+    import yaml
+
+    from lmdrepair.errors import InputError
+    from lmdrepair.inspect.tof_plan import write_tof_plan
+
+    p = plan_tof([Region(np.array([[10.0, 10.0], [40.0, 10.0], [40.0, 30.0], [10.0, 30.0]]), "box", True)],
+                 30.0, T_TOF, step_mm=5.0)
+    out = write_tof_plan(tmp_path / "p", p, figure=False)
+    doc = yaml.safe_load((out / "tof_plan.yaml").read_text())
+    edit(doc)
+    (out / "tof_plan.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError, match=needle):
+        read_tof_plan(out)
+
+
+def test_a_tof_scan_beyond_the_reading_limit_is_refused(monkeypatch):
+    from lmdrepair.errors import LimitError
+    from lmdrepair.sim.presets import preset_part
+    from lmdrepair.sim.tof import plan_from_tof_plan, run_tof_plan
+    from lmdrepair.sim.workpiece import Workpiece
+
+    p = plan_tof([Region(np.array([[10.0, 10.0], [40.0, 10.0], [40.0, 30.0], [10.0, 30.0]]), "box", True)],
+                 30.0, T_TOF, step_mm=5.0)
+    monkeypatch.setenv("LMDREPAIR_MAX_POINTS", "100")
+    with pytest.raises(LimitError, match="more than 100 readings"):
+        run_tof_plan(Workpiece(preset_part("small")), plan_from_tof_plan(p))

@@ -37,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from lmdrepair.errors import InputError, ParameterError, validated
 from lmdrepair.io.figures import figure_png
+from lmdrepair.io.limits import check_pose_rows, max_coord_mm
 from lmdrepair.io.safeload import load_yaml_mapping
 from lmdrepair.inspect.calibration import CameraCalibration
 
@@ -262,6 +263,26 @@ def write_inspection_plan(out_dir: str | os.PathLike, plan: InspectionScanPlan, 
     return Path(out_dir)
 
 
+TARGET_COLUMNS = ("x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg", "j1_deg", "j2_deg")
+_POSITIVE_SUMMARY = ("length_mm", "radius_mm", "standoff_mm", "fps", "arc_per_frame_mm", "fov_axial_mm", "fov_arc_mm",
+                     "r_tcp_mm", "speed_rad_s", "speed_deg_s", "deg_per_frame", "frames_per_turn")
+
+
+def _check_summary(path: Path, s: dict) -> None:
+    """The summary's figures drive the virtual cell (frame rate, speed, standoff): each a finite number, the
+    rates and sizes positive, the frame rate a camera's (<= 1000 fps, as the virtual camera takes)."""
+    for key, v in s.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(f"{path}: summary.{key}: {v!r} is not a finite number")
+        if abs(v) > max_coord_mm():
+            raise InputError(f"{path}: summary.{key}: {v:g} is beyond +-{max_coord_mm():g}")
+    for key in _POSITIVE_SUMMARY:
+        if key in s and not s[key] > 0:
+            raise InputError(f"{path}: summary.{key}: {s[key]:g} must be positive")
+    if s.get("fps", 0) > 1000:
+        raise InputError(f"{path}: summary.fps: {s['fps']:g} is beyond a camera's 1000 frames/s")
+
+
 class _CycleDoc(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)   # "inf" / "nan" strings are no numbers
     cycle: int = Field(..., ge=0)
@@ -293,12 +314,14 @@ def read_inspection_plan(path: str | os.PathLike) -> InspectionScanPlan:
     if doc.format != "lmdrepair-inspection-plan":
         raise InputError(f"{path}: not an inspection plan (format {doc.format!r})")
     s = doc.summary
+    _check_summary(path, s)
     try:
         cycles = []
-        for c in doc.cycles:
+        for k, c in enumerate(doc.cycles):
+            if any(len(row) != 8 for row in c.targets):
+                raise InputError(f"{path}: cycles.{k}.targets: expected rows of 8 numbers (x y z W P R J1 J2)")
             tg = np.array(c.targets, float)
-            if tg.ndim != 2 or tg.shape[1] != 8 or not np.all(np.isfinite(tg)):
-                raise InputError(f"{path}: cycles.{c.cycle}.targets: expected rows of 8 finite numbers")
+            check_pose_rows(path, tg, TARGET_COLUMNS, row=lambda i, k=k: f"cycles.{k}.targets.{i}")
             cycles.append(PlannedCycle(c.cycle, c.z_camera_mm, c.z_tcp_mm, 90.0 - tg[:, 7], tg))
         return InspectionScanPlan(
             s["length_mm"], s["radius_mm"], s["standoff_mm"], s["fps"], s["arc_per_frame_mm"], s["fov_axial_mm"],

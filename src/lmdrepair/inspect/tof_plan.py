@@ -34,6 +34,7 @@ import yaml
 
 from lmdrepair.errors import InputError, ParameterError
 from lmdrepair.io.figures import figure_png
+from lmdrepair.io.limits import check_pose_rows, max_coord_mm
 from lmdrepair.io.safeload import load_json_mapping, load_yaml_mapping
 from lmdrepair.inspect.scan_plan import tool_orientation
 
@@ -374,9 +375,21 @@ def read_tof_plan(path: str | os.PathLike) -> ToFPlan:
         if d.get("format") != "lmdrepair-tof-plan":
             raise InputError(f"{path}: not a ToF plan (format {d.get('format')!r})")
         s = d["summary"]
-        t = np.array(d["targets"], float)
-        if t.ndim != 2 or t.shape[1] != 13 or len(t) < 2 or not np.all(np.isfinite(t)):
+        rows = d["targets"]
+        if not isinstance(rows, list) or any(not isinstance(r, list) or len(r) != 13 for r in rows):
+            raise InputError(f"{path}: targets must be rows of 13 numbers (region, trigger, theta, z, u, "
+                             "x y z W P R J1 J2)")
+        t = np.array(rows, float)
+        if len(t) < 2 or not np.all(np.isfinite(t)):
             raise InputError(f"{path}: targets must be >= 2 rows of 13 finite numbers")
+        check_pose_rows(path, t[:, 5:], ("x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg", "j1_deg", "j2_deg"),
+                        row=lambda i: f"targets.{i}")
+        for key in ("radius_mm", "standoff_mm", "step_mm", "resolution_deg", "sampling_rate_hz", "scan_speed_deg_s",
+                    "link_speed_mm_s", "link_speed_deg_s"):
+            v = s[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 < v <= max_coord_mm()):
+                raise InputError(f"{path}: summary.{key}: {v!r} must be a positive number (at most "
+                                 f"{max_coord_mm():g})")
         regs = [Region(np.array(r["polygon_theta_z"], float), r.get("name", ""), bool(r.get("box", False)))
                 for r in d.get("regions", [])]
         return ToFPlan(s["radius_mm"], s["standoff_mm"], s["step_mm"], s["resolution_deg"], s["sampling_rate_hz"],

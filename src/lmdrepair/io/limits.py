@@ -81,17 +81,19 @@ MAX_AXIS_DEG = 1e5
 to the cell's own limits)."""
 
 
-def check_pose_rows(path, xyzwpr, names) -> None:
-    """``(N, 6)`` poses x y z (mm) W P R (deg), row ``i`` of them on file row ``i + 2``: every coordinate
-    within ``LMDREPAIR_MAX_COORD_MM`` and every angle within :data:`MAX_WPR_DEG`, else an
-    :class:`~lmdrepair.errors.InputError` naming the row, the column (``names``) and the value."""
+def check_pose_rows(path, xyzwpr, names, row=lambda i: f"row {i + 2}") -> None:
+    """``(N, 6)`` poses x y z (mm) W P R (deg), or ``(N, 6 + k)`` with ``k`` positioner axes (deg) after
+    them: every coordinate within ``LMDREPAIR_MAX_COORD_MM``, every angle within :data:`MAX_WPR_DEG`, every
+    axis within :data:`MAX_AXIS_DEG`, else an :class:`~lmdrepair.errors.InputError` naming the row
+    (``row(i)``: a CSV's file row ``i + 2`` by default), the column (``names``) and the value."""
     import numpy as np
 
     from lmdrepair.errors import InputError
 
     pose = np.asarray(xyzwpr, float)
-    for cols, lim, unit in ((slice(0, 3), max_coord_mm(), "mm"), (slice(3, 6), MAX_WPR_DEG, "deg")):
+    for cols, lim, unit in ((slice(0, 3), max_coord_mm(), "mm"), (slice(3, 6), MAX_WPR_DEG, "deg"),
+                            (slice(6, None), MAX_AXIS_DEG, "deg")):
         bad = np.abs(pose[:, cols]) > lim
         if bad.any():
             i, j = (int(v[0]) for v in np.nonzero(bad))
-            raise InputError(f"{path}: row {i + 2}: {names[cols][j]} {pose[i, cols][j]:g} is beyond +-{lim:g} {unit}")
+            raise InputError(f"{path}: {row(i)}: {names[cols][j]} {pose[i, cols][j]:g} is beyond +-{lim:g} {unit}")

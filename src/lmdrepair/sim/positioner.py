@@ -85,8 +85,8 @@ def simulate_rotation(rotation_deg: float, speed_deg_s: float, cfg: PositionerCo
     t_end = float(tb[-1]) + (settle_time_s(cfg) if settle_s is None else settle_s)
     n_frames = int(math.floor(t_end * fps)) + 1
     if n_frames > 2_000_000:
-        raise ParameterError(f"rotation of {rotation_deg} deg at {speed_deg_s} deg/s and {fps} fps gives "
-                             f"{n_frames} samples; too many")
+        raise ParameterError(f"rotation of {rotation_deg:g} deg at {speed_deg_s:g} deg/s and {fps:g} fps gives "
+                             f"{n_frames:.3g} samples; more than 2,000,000")
     t_frames = np.arange(n_frames) / fps
     n_fine = int(math.ceil(max(t_end, t_frames[-1]) * cfg.sim_rate_hz)) + 2
     grid = np.arange(n_fine) / cfg.sim_rate_hz

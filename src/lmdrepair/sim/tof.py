@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from lmdrepair.errors import ParameterError
+from lmdrepair.errors import LimitError, ParameterError
 from lmdrepair.geometry.frames import pose_from_xyzwpr
+from lmdrepair.io.limits import max_points
 from lmdrepair.inspect.runfiles import TcpPoseLog, ToFReadings, matrices_to_poses
 from lmdrepair.sim.config import ToFConfig, ToFScanPlan, ToFTarget, ToolConfig
 from lmdrepair.sim.tool import T_tcp_tof, rot_z4
@@ -194,6 +195,10 @@ def run_tof_plan(part: Workpiece, plan: ToFScanPlan, seed: int | None = None) ->
     rate = plan.sensor.sampling_rate_hz
     T_ts = T_tcp_tof(plan.tool)
     segs, _ = _segments(plan)
+    n_total = sum(math.floor(seg[1] * rate) + 1 for seg in segs if seg[-2] and math.isfinite(seg[1] * rate))
+    if any(seg[-2] and not math.isfinite(seg[1] * rate) for seg in segs) or n_total > max_points():
+        raise LimitError(f"ToF scan plan: its traces at {rate:g} Hz would give more than {max_points():,} readings "
+                         "(raise it with LMDREPAIR_MAX_POINTS)")
     times, ids, poses, angs = [], [], [], []
     for seg in segs:
         t0, dur, *_rest, trig, i = seg
