@@ -1,5 +1,7 @@
 """toolpaths.csv reader: the stage 3 -> stage 4 file."""
 
+import warnings
+
 import pytest
 
 from lmdrepair.errors import InputError
@@ -52,12 +54,15 @@ def test_optional_j2_column_and_extra_columns(tmp_path):
     ("1,0,0.1,1,2,3,90,0,0,1e9,8,0,0,1", "row 3: j1_deg / j2_deg beyond"),
     ("1,0,0.1,1,2,3,90,0,0,0,8,0,0,0", "row 3: the normal nx, ny, nz is not a unit vector"),
     ("1,0,0.1,1,2,3,90,0,0,0,8,0,0,-90000", "row 3: the normal nx, ny, nz is not a unit vector"),
+    ("1,0,0.1,1,2,3,90,0,0,0,8,1e308,0,1", "row 3: the normal nx, ny, nz is not a unit vector"),
 ])
 def test_rejects_values_no_cell_can_run(tmp_path, row, needle):
     f = tmp_path / "toolpaths.csv"
     f.write_text(HEAD + ROW.format(layer=1, code=1) + row + "\n")
-    with pytest.raises(InputError, match=needle):
-        read_toolpaths_csv(f)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # squaring 1e308 warned of an overflow beside the error line
+        with pytest.raises(InputError, match=needle):
+            read_toolpaths_csv(f)
 
 
 def test_text_that_is_not_utf8_names_the_file(tmp_path):

@@ -61,8 +61,9 @@ def _check_ranges(path: Path, data: np.ndarray, has_j2: bool) -> None:
     first((np.abs(data[:, 6:9]) > MAX_WPR_DEG).any(axis=1), f"w_deg, p_deg, r_deg beyond +-{MAX_WPR_DEG:g} deg")
     joints = data[:, [9] + ([len(TOOLPATH_COLUMNS)] if has_j2 else [])]
     first((np.abs(joints) > MAX_AXIS_DEG).any(axis=1), f"j1_deg / j2_deg beyond +-{MAX_AXIS_DEG:g} deg")
-    norm = np.linalg.norm(data[:, 11:14], axis=1)
-    first(np.abs(norm - 1) > 0.1, "the normal nx, ny, nz is not a unit vector")
+    normal = data[:, 11:14]
+    first((np.abs(normal) > 1.1).any(axis=1), "the normal nx, ny, nz is not a unit vector")  # before squaring 1e308
+    first(np.abs(np.linalg.norm(normal, axis=1) - 1) > 0.1, "the normal nx, ny, nz is not a unit vector")
 
 
 def read_toolpaths_csv(path: str | os.PathLike) -> ToolpathTable:
