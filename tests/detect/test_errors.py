@@ -165,3 +165,26 @@ def test_empty_yolo_label_is_an_image_without_defects(tmp_path, data_dir, capsys
     root = _yolo_folder(tmp_path / "y", "  - a\n", "")
     rc, err = _run(["detect", "val", str(root), "--model", str(data_dir / "tiny_det.onnx")], capsys)
     assert rc == 0, err
+
+
+@pytest.mark.parametrize("card, needle", [
+    ({"tile": "x"}, "tile must be a whole number 16..4096"),
+    ({"px_per_mm": 1e5}, "px_per_mm must be a number 0.001..100"),
+    ({"imgsz": 100}, "imgsz must be a whole number 32..4096, a multiple of 32"),
+    ({"conf": None, "iou": 2.0}, "iou must be a number 0..1"),
+    ({"overlap": 0.5}, "overlap must be a whole number"),
+    ({"task": "pose"}, "task must be 'detect' or 'segment'"),
+    ({"names": ["a", "b", "c", "d", "e", "f", "g", "h", "i"]}, "channels"),
+])
+def test_a_users_model_card_is_checked_like_any_input(tmp_path, data_dir, capsys, card, needle):
+    """The JSON beside --model: a tile of "x" was a traceback, a px_per_mm of 1e5 asked OpenCV for 679 TB."""
+    import json
+    import shutil
+
+    model = tmp_path / "mine.onnx"
+    shutil.copy(data_dir / "tiny_det.onnx", model)
+    (tmp_path / "mine.json").write_text(json.dumps(card))
+    rc, err = _run(["detect", "predict", str(data_dir / "sample.png"), "--model", str(model), "--out",
+                    str(tmp_path / "o")], capsys)
+    assert rc == 2 and needle in err and err.count("\n") == 1, err
+    assert not (tmp_path / "o").exists()

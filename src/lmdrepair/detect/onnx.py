@@ -232,6 +232,34 @@ def cpu_session(path: Path, threads: int | None = None, what: str = "model"):
         raise InputError(f"{path}: not a loadable ONNX model ({msg})") from None
 
 
+# A card's operating-point fields: (low, high, whole number); None means "not given" for every one of them.
+_CARD_NUMBERS = {"imgsz": (32, 4096, True), "tile": (16, 4096, True), "tile_imgsz": (32, 4096, True),
+                 "overlap": (0, 2048, True), "px_per_mm": (1e-3, 100.0, False), "conf": (0.0, 1.0, False),
+                 "iou": (0.0, 1.0, False)}
+
+
+def _check_card(meta: dict, card: Path) -> None:
+    """A user's card (the JSON beside ``--model``) is input like any file: its operating point must be
+    numbers a run can use, else one :class:`InputError` naming the card and field (a tile of "x" was a
+    traceback, a px_per_mm of 1e5 asked OpenCV for 679 TB)."""
+    for key, (lo, hi, whole) in _CARD_NUMBERS.items():
+        v = meta.get(key)
+        if v is None:
+            continue
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and lo <= v <= hi
+        if whole:
+            ok = ok and float(v).is_integer() and (key not in ("imgsz", "tile_imgsz") or int(v) % 32 == 0)
+        if not ok:
+            need = (f"a whole number {lo}..{hi}" + (", a multiple of 32" if key in ("imgsz", "tile_imgsz") else "")
+                    if whole else f"a number {lo:g}..{hi:g}")
+            raise InputError(f"{card}: {key} must be {need}, got {v!r}")
+    if meta.get("task") is not None and meta["task"] not in ("detect", "segment"):
+        raise InputError(f"{card}: task must be 'detect' or 'segment', got {meta['task']!r}")
+    names = meta.get("names")
+    if names is not None and not (isinstance(names, list) and all(isinstance(n, str) and n for n in names)):
+        raise InputError(f"{card}: names must be a list of class names")
+
+
 class OnnxDetector:
     """A YOLO detector/segmenter exported to ONNX, run with onnxruntime on the CPU.
 
@@ -288,10 +316,10 @@ class OnnxDetector:
         # fewer overlapping pixels and no large defect cut by a 224-px grid
         self.tile_imgsz = int(meta.get("tile_imgsz") or self.imgsz)
         self.overlap = int(meta.get("overlap") if meta.get("overlap") is not None else self.tile // 4)
-        self.conf = float(meta.get("conf", 0.25))
+        self.conf = float(meta["conf"]) if meta.get("conf") is not None else 0.25
         # NMS IoU of the operating point (NEU-DET: 0.5 measured better than ultralytics' 0.7) and
         # optional per-class score thresholds chosen on validation data (card key ``class_conf``)
-        self.iou = float(meta.get("iou", 0.7))
+        self.iou = float(meta["iou"]) if meta.get("iou") is not None else 0.7
         self.class_conf = self._class_conf(meta.get("class_conf"))
         # test-time augmentation of whole images (card keys ``tta_sizes``, ``tta_flip_lr``,
         # ``tta_flip_ud``): the views' detections are pooled before one NMS (see predict_whole); none by default
@@ -379,6 +407,7 @@ class OnnxDetector:
         side = self.path.with_suffix(".json")
         if side.is_file():  # the shipped card, or the sidecar beside a user's --model file
             meta.update(load_json_mapping(side, "model metadata"))
+            _check_card(meta, side)
         custom = self.session.get_modelmeta().custom_metadata_map
         for key in ("names", "imgsz", "task"):
             if key in meta or key not in custom:
@@ -421,6 +450,11 @@ class OnnxDetector:
             raise ParameterError(f"network input {size} px: must be a positive multiple of 32")
         lb = [letterbox(im, size) for im in imgs]
         outs = self.run_blob(to_blob([b[0] for b in lb]))
+        if outs[0].shape[1] != 4 + self.nc + self.nm:   # exported with a dynamic channel count: known only now
+            raise InputError(f"{self.path}: the network gives {outs[0].shape[1]} channels, not the "
+                             f"{4 + self.nc + self.nm} of {self.nc} classes ({', '.join(self.names[:6])})"
+                             + (f" and {self.nm} mask coefficients" if self.nm else "")
+                             + ": a card for another model?")
         result = []
         for i, (im, (_, gain, pad)) in enumerate(zip(imgs, lb)):
             boxes, scores, cls, coeffs = decode(outs[0][i], self.nc, conf, iou, max_det)
