@@ -224,3 +224,15 @@ def test_a_sensor_kilometres_from_the_tcp_is_refused():
     T[2, 3] = -1e6
     with pytest.raises(InputError, match="T_tcp_camera_mm: offset 1e\\+06 mm"):
         hand_eye_from_dict({"T_tcp_camera_mm": T.tolist()})
+
+
+@pytest.mark.parametrize("kw, needle", [({"square_mm": 1e-9}, "--square-mm must be 1..100 mm"),
+                                        ({"rows": 1}, "a board of 3..40 squares"),
+                                        ({"cols": 1000}, "a board of 3..40 squares")])
+def test_calibration_set_of_no_printable_board_is_refused(tmp_path, kw, needle):
+    from lmdrepair.errors import ParameterError
+    from lmdrepair.sim.calib_board import write_calibration_set
+
+    with pytest.raises(ParameterError, match=needle):
+        write_calibration_set(tmp_path / "c", 5, **kw)
+    assert not (tmp_path / "c").exists()

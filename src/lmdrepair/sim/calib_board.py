@@ -78,6 +78,10 @@ def write_calibration_set(out_dir: str | os.PathLike, n_images: int = 15, *, cam
         raise ParameterError(f"--count must be 3..200, got {n_images}")
     if not 0 <= empty <= 20:
         raise ParameterError(f"--empty must be 0..20, got {empty}")
+    if not (3 <= rows <= 40 and 3 <= cols <= 40):
+        raise ParameterError(f"--rows {rows} / --cols {cols}: a board of 3..40 squares each way")
+    if not 1.0 <= square_mm <= 100.0:   # a printed board; a square of 1e-9 mm was "seen" in every photo
+        raise ParameterError(f"--square-mm must be 1..100 mm, got {square_mm:g}")
     cam = Camera(camera or CameraConfig())
     if cam.roi_h != cam.height:
         cam = Camera((camera or CameraConfig()).model_copy(update={"roi_height_px": None, "roi_y_px": None}))
