@@ -144,3 +144,10 @@ def test_an_inspection_plan_no_cell_can_run_is_refused(tmp_path, edit, needle):
     (out / "inspection_plan.yaml").write_text(yaml.safe_dump(doc))
     with pytest.raises(InputError, match=needle):
         read_inspection_plan(out)
+
+
+def test_a_part_too_thin_to_turn_that_fast_is_refused():
+    """eq. 3.3 on a 1e-6 mm part asked the positioner for 3e9 deg/s, and the plan was written."""
+    with pytest.raises(ParameterError, match=r"turns the part at 3.094e\+09 deg/s; no positioner"):
+        plan_inspection(120, 5e-7, THESIS_CAM, T_TC)
+    assert plan_inspection(120, 5.0, THESIS_CAM, T_TC).speed_deg_s < 720   # a 10-mm pin still plans

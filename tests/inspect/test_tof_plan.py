@@ -224,3 +224,11 @@ def test_a_tof_scan_beyond_the_reading_limit_is_refused(monkeypatch):
     monkeypatch.setenv("LMDREPAIR_MAX_POINTS", "100")
     with pytest.raises(LimitError, match="more than 100 readings"):
         run_tof_plan(Workpiece(preset_part("small")), plan_from_tof_plan(p))
+
+
+@pytest.mark.parametrize("kw, needle", [({"standoff_mm": 1e9}, "beyond any ToF sensor's reach"),
+                                        ({"resolution_deg": 1e-9}, r"readings over .* at most 20,000,000")])
+def test_a_tof_plan_no_sensor_could_record_is_refused(kw, needle):
+    box = Region(np.array([[10.0, 10.0], [40.0, 10.0], [40.0, 30.0], [10.0, 30.0]]), "box", True)
+    with pytest.raises(ParameterError, match=needle):
+        plan_tof([box], 30.0, T_TOF, step_mm=5.0, **kw)

@@ -137,6 +137,9 @@ MIN_TARGET_STEP_DEG = 0.01
 """Finest angular interval of the robot targets, deg (36,001 targets a turn)."""
 MAX_CYCLES = 1000
 """Most scan cycles along one part (over 100 m of part at the thesis's field of view)."""
+MAX_POSITIONER_DEG_S = 720.0
+"""Fastest part rotation a plan may ask for (eq. 3.3), deg/s: two turns a second, beyond any headstock
+positioner (the thesis's 60-mm shaft turns at 52 deg/s)."""
 
 
 def plan_inspection(length_mm: float, radius_mm: float, calibration: CameraCalibration,
@@ -198,6 +201,10 @@ def plan_inspection(length_mm: float, radius_mm: float, calibration: CameraCalib
     r_tcp = float(np.hypot(cycles[0].targets[0, 0], cycles[0].targets[0, 1]))
     w = fps * arc_per_frame_mm / radius_mm  # eq. 3.3, rad/s
     w_deg = math.degrees(w)
+    if w_deg > MAX_POSITIONER_DEG_S:
+        raise ParameterError(f"plan-inspection: {fps:g} frames/s of {arc_per_frame_mm:g} mm arc on a {radius_mm:g} mm "
+                             f"radius turns the part at {w_deg:.4g} deg/s; no positioner turns faster than "
+                             f"{MAX_POSITIONER_DEG_S:g} deg/s (check diameter_mm, or lower fps)")
     ramp = w_deg / accel_deg_s2
     cycle_time = 360.0 / w_deg + ramp + settle_s  # trapezoid: 360/w + one ramp time, then settling
     link = max(step / robot_speed_mm_s, 360.0 / return_speed_deg_s + return_speed_deg_s / accel_deg_s2)

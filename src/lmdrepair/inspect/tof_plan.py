@@ -34,7 +34,7 @@ import yaml
 
 from lmdrepair.errors import InputError, ParameterError
 from lmdrepair.io.figures import figure_png
-from lmdrepair.io.limits import check_pose_rows, max_coord_mm
+from lmdrepair.io.limits import check_pose_rows, max_coord_mm, max_points
 from lmdrepair.io.safeload import load_json_mapping, load_yaml_mapping
 from lmdrepair.inspect.scan_plan import tool_orientation
 
@@ -164,6 +164,8 @@ def _sequence(points: np.ndarray, eps: float = 1e-6) -> tuple[np.ndarray, np.nda
 
 MAX_SCAN_LINES = 20_000
 """Most scan lines in one ToF plan (a metre of region at a 0.05 mm step)."""
+MAX_STANDOFF_MM = 5000.0
+"""Farthest sensor-to-surface distance a plan may ask for, mm: ToF triangulation sensors read a few metres at most."""
 
 
 def _line_count(reg: Region, step_mm: float) -> int:
@@ -207,6 +209,9 @@ def plan_tof(regions: list[Region], radius_mm: float, T_tcp_tof: np.ndarray, *, 
                      link_speed_deg_s=link_speed_deg_s).items():
         if not (math.isfinite(v) and v > 0):
             raise ParameterError(f"plan-tof: {k} must be a positive number, got {v}")
+    if standoff_mm > MAX_STANDOFF_MM:
+        raise ParameterError(f"plan-tof: standoff_mm {standoff_mm:g} is beyond any ToF sensor's reach "
+                             f"(at most {MAX_STANDOFF_MM:g} mm; the thesis sensor reads 160-450 mm)")
     # scan lines per region, counted before any is traced (a step of 1e-6 mm once meant 3.8e7 lines on the demo)
     lines = [_line_count(reg, step_mm) for reg in regions]
     if sum(lines) > MAX_SCAN_LINES:
@@ -265,6 +270,9 @@ def plan_tof(regions: list[Region], radius_mm: float, T_tcp_tof: np.ndarray, *, 
     t_moves = np.maximum(dz / link_speed_mm_s, dj / np.where(tr, scan_speed, link_speed_deg_s))
     scanned = float(np.sum(dj[tr]))
     n_read = int(np.sum(np.floor(dj[tr] / resolution_deg + 1e-9) + 1))
+    if n_read > max_points():   # the cloud these readings become must fit a cloud file
+        raise ParameterError(f"plan-tof: resolution_deg {resolution_deg:g} gives {n_read:,} readings over "
+                             f"{scanned:.1f} deg; at most {max_points():,} (LMDREPAIR_MAX_POINTS)")
     return ToFPlan(radius_mm, standoff_mm, step_mm, resolution_deg, sampling_rate_hz, scan_speed, link_speed_mm_s,
                    link_speed_deg_s, region, theta, z, u, trig, targets, list(regions), float(np.sum(t_moves)),
                    scanned, int(np.sum(tr)), n_read)
