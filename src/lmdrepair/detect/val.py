@@ -90,7 +90,7 @@ def _yolo_names(data: dict, data_yaml: Path) -> list[str]:
     names = data["names"]
     if isinstance(names, dict):
         keys = list(names)
-        if sorted(keys, key=repr) != sorted(range(len(keys)), key=repr) or any(isinstance(k, bool) for k in keys):
+        if not all(type(k) is int for k in keys) or set(keys) != set(range(len(keys))):
             raise InputError(f"{data_yaml}: names: the keys must be the class ids 0..{len(keys) - 1}, got "
                              f"{', '.join(repr(k) for k in keys[:8])}")
         names = [names[k] for k in range(len(keys))]
