@@ -89,6 +89,11 @@ def test_misspelt_cell_field(capsys, tmp_path, command):
     (lambda d: d["motion"].update({"clearance_mm": "nan"}), "motion.clearance_mm"),
     (lambda d: d["robot"].update({"base_xyz_mm": [1e308, -1150.0, 500.0]}), "base_xyz_mm: (1e+308, -1150.0, 500.0) "
                                                                            "is beyond"),
+    # ruckig's own error code -101 (duration past its numerical range) was a ValueError traceback
+    (lambda d: d["headstock"].update({"velocity_deg_s": 1e-9}), "headstock.velocity_deg_s: Input should be "
+                                                                 "greater than or equal to 0.1"),
+    (lambda d: d["robot"].update({"speed_scale": 1e-9}), "robot.speed_scale"),
+    (lambda d: d["robot"].update({"jerk_deg_s3": [1e-9] * 6}), "every joint's limit must be at least 0.1"),
 ])
 def test_impossible_cells(capsys, tmp_path, edit, needle):
     cell = _cell(tmp_path, edit)
@@ -117,3 +122,19 @@ def test_default_cell_file_equals_defaults_and_show(capsys):
     assert yaml.safe_load(shown) == yaml.safe_load(default_cell_path().read_text())
     assert "fanuc_r1000ia80f" in shown
     assert main(["robot", "cell"]) == 0
+
+
+def test_a_move_ruckig_cannot_time_is_one_line():
+    import numpy as np
+
+    from lmdrepair.errors import ParameterError
+    from lmdrepair.robot.cell import default_cell_path, load_cell
+    from lmdrepair.robot.timing import MoveTimer
+
+    cell = load_cell(default_cell_path())
+    slow = cell.model_copy(update={"headstock": cell.headstock.model_copy(update={"velocity_deg_s": 0.1,
+                                                                                  "acceleration_deg_s2": 0.1})})
+    x1 = np.zeros(9)
+    x1[7] = 3600.0   # ten turns at 0.1 deg/s: 36,000 s, past ruckig's range
+    with pytest.raises(ParameterError, match="ruckig cannot time the move"):
+        MoveTimer(slow).duration(np.zeros(9), x1)

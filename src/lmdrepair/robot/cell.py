@@ -42,6 +42,11 @@ class _Strict(BaseModel):
         return self
 
 
+MIN_RATE = 0.1
+"""Slowest speed (mm/s, deg/s) or acceleration (mm/s², deg/s²) a cell file may give: below it a move of
+a metre takes hours and the time-optimal planner (ruckig) passes its numerical limits."""
+
+
 class RobotModel(_Strict):
     model: Literal["fanuc_r1000ia80f"] = Field("fanuc_r1000ia80f", description="robot arm (URDF shipped)")
     base_xyz_mm: Vec3 = Field((-300.0, -1150.0, 500.0), description="base_link origin in the world at rail 0, mm")
@@ -49,7 +54,14 @@ class RobotModel(_Strict):
     acceleration_deg_s2: Vec6 | None = Field(None, description="joint acceleration limits, deg/s^2 "
                                                                 "(default about 2x the speed limits)")
     jerk_deg_s3: Vec6 | None = Field(None, description="joint jerk limits, deg/s^3 (default 10x accel.)")
-    speed_scale: float = Field(1.0, gt=0, le=1, description="fraction of the joint speed limits used")
+    speed_scale: float = Field(1.0, ge=0.01, le=1, description="fraction of the joint speed limits used")
+
+    @field_validator("acceleration_deg_s2", "jerk_deg_s3")
+    @classmethod
+    def _rates(cls, v):
+        if v is not None and min(v) < MIN_RATE:
+            raise ValueError(f"every joint's limit must be at least {MIN_RATE:g}, got {v}")
+        return v
 
 
 class Rail(_Strict):
@@ -57,8 +69,8 @@ class Rail(_Strict):
     axis_world: Vec3 = Field((1.0, 0.0, 0.0), description="rail direction in the world (normalised)")
     min_mm: float = Field(0.0, description="rail travel lower limit, mm")
     max_mm: float = Field(2000.0, description="rail travel upper limit, mm")
-    velocity_mm_s: float = Field(1000.0, gt=0, description="rail speed limit, mm/s")
-    acceleration_mm_s2: float = Field(1000.0, gt=0, description="rail acceleration limit, mm/s^2")
+    velocity_mm_s: float = Field(1000.0, ge=MIN_RATE, description="rail speed limit, mm/s")
+    acceleration_mm_s2: float = Field(1000.0, ge=MIN_RATE, description="rail acceleration limit, mm/s^2")
     candidates: int = Field(21, ge=1, le=401, description="rail positions tried per pass")
 
     @model_validator(mode="after")
@@ -92,8 +104,8 @@ class Headstock(_Strict):
                                                             "(default: horizontal, world +X; UF +Y up)")
     lower_deg: float = Field(-3600.0, description="rotation axis lower limit, deg")
     upper_deg: float = Field(3600.0, description="rotation axis upper limit, deg")
-    velocity_deg_s: float = Field(90.0, gt=0, description="rotation speed limit, deg/s")
-    acceleration_deg_s2: float = Field(180.0, gt=0, description="rotation acceleration limit, deg/s^2")
+    velocity_deg_s: float = Field(90.0, ge=MIN_RATE, description="rotation speed limit, deg/s")
+    acceleration_deg_s2: float = Field(180.0, ge=MIN_RATE, description="rotation acceleration limit, deg/s^2")
     tilt_axis_world: Vec3 = Field((0.0, -1.0, 0.0), description="axes 2: tilt axis direction in the world "
                                                                 "(positive j2_deg right-handed about it; "
                                                                 "default UF -X of the default UF)")
@@ -101,8 +113,8 @@ class Headstock(_Strict):
                                                          "(default: the UF origin)")
     tilt_lower_deg: float = Field(-135.0, description="axes 2: tilt axis lower limit, deg")
     tilt_upper_deg: float = Field(135.0, description="axes 2: tilt axis upper limit, deg")
-    tilt_velocity_deg_s: float = Field(60.0, gt=0, description="axes 2: tilt speed limit, deg/s")
-    tilt_acceleration_deg_s2: float = Field(120.0, gt=0, description="axes 2: tilt acceleration limit, deg/s^2")
+    tilt_velocity_deg_s: float = Field(60.0, ge=MIN_RATE, description="axes 2: tilt speed limit, deg/s")
+    tilt_acceleration_deg_s2: float = Field(120.0, ge=MIN_RATE, description="axes 2: tilt acceleration limit, deg/s^2")
 
     @model_validator(mode="after")
     def _range(self):
@@ -153,8 +165,8 @@ class Motion(_Strict):
                                                       "from it runs at the first point's speed (Fig. 4.20)")
     retract_mm: float = Field(50.0, gt=0, description="retract offset along the tool axis, mm")
     clearance_mm: float = Field(30.0, gt=0, description="travel clearance above the part envelope, mm")
-    approach_speed_mm_s: float = Field(100.0, gt=0, description="approach / retract speed, mm/s")
-    transition_speed_mm_s: float = Field(100.0, gt=0, description="laser-off travel speed, mm/s")
+    approach_speed_mm_s: float = Field(100.0, ge=MIN_RATE, description="approach / retract speed, mm/s")
+    transition_speed_mm_s: float = Field(100.0, ge=MIN_RATE, description="laser-off travel speed, mm/s")
     cnt: int = Field(100, ge=0, le=100, description="CNT value of continuous moves")
     laser_start_wait_s: float = Field(0.2, ge=0, description="WAIT before the laser start, s")
     max_turn_step_deg: float = Field(15.0, gt=0, le=60, description="largest angle between travel points "

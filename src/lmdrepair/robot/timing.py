@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lmdrepair.errors import ParameterError
 from lmdrepair.robot.cell import Cell
 
 try:  # ruckig is a declared dependency; the fallback keeps a broken install diagnosable
@@ -64,9 +65,13 @@ class MoveTimer:
         self._inp.target_velocity = [0.0] * N_AXES
         self._inp.current_acceleration = [0.0] * N_AXES
         self._inp.target_acceleration = [0.0] * N_AXES
-        res = self._otg.calculate(self._inp, self._traj)
-        if res not in (Result.Working, Result.Finished):  # pragma: no cover
-            raise RuntimeError(f"ruckig failed: {res}")
+        try:
+            res = self._otg.calculate(self._inp, self._traj)
+        except ValueError:   # a code its Python enum lacks: -101, the duration beyond ruckig's numerical range
+            res = "ErrorTrajectoryDuration"
+        if res not in (Result.Working, Result.Finished):
+            raise ParameterError(f"ruckig cannot time the move {np.round(d, 3).tolist()} (deg / mm) with the cell's "
+                                 f"axis limits ({res}): check its speed and acceleration limits")
         return float(self._traj.duration)
 
 
