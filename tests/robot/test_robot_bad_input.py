@@ -94,6 +94,7 @@ def test_misspelt_cell_field(capsys, tmp_path, command):
                                                                  "greater than or equal to 0.1"),
     (lambda d: d["robot"].update({"speed_scale": 1e-9}), "robot.speed_scale"),
     (lambda d: d["robot"].update({"jerk_deg_s3": [1e-9] * 6}), "every joint's limit must be at least 0.1"),
+    (lambda d: d["motion"].update({"max_turn_step_deg": 1e-9}), "motion.max_turn_step_deg"),  # asked for 26 GiB
 ])
 def test_impossible_cells(capsys, tmp_path, edit, needle):
     cell = _cell(tmp_path, edit)

@@ -169,7 +169,7 @@ class Motion(_Strict):
     transition_speed_mm_s: float = Field(100.0, ge=MIN_RATE, description="laser-off travel speed, mm/s")
     cnt: int = Field(100, ge=0, le=100, description="CNT value of continuous moves")
     laser_start_wait_s: float = Field(0.2, ge=0, description="WAIT before the laser start, s")
-    max_turn_step_deg: float = Field(15.0, gt=0, le=60, description="largest angle between travel points "
+    max_turn_step_deg: float = Field(15.0, ge=0.1, le=60, description="largest angle between travel points "
                                                                      "while the headstock turns, deg")
     coord_transitions: bool = Field(False, description="COORD on travel moves: the transition speed is then "
                                                         "relative to the turning part; off (thesis Fig. 4.20): "
