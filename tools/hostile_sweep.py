@@ -1,15 +1,18 @@
 """Feed the CLI mutated copies of real stage files; list every answer that breaks the bad-input contract.
 
     .venv/bin/python tools/hostile_sweep.py [--demo out/demo] [--work /tmp/hostile] [--only robot,stitch]
+                                            [--cell-fields]
 
 The inputs are the files of a finished ``make demo`` run (``--demo``) and a rendered calibration
 set (made in ``--work`` on the first run, about a minute). Each file is replaced, one at a time,
 by: empty, 2 kB of random bytes, its first half, one number changed to nan / inf / 1e308 / -1e6 /
-0 / +-90000 (a decimal one; an integer in a file without decimals), every such number nan, its header line alone, its body without the header, three
-copies of its first row, and UTF-16. A command must then exit 0, or exit 2 with exactly one
-``error: ...`` line on stderr and no output; anything else (a traceback, a warning line, exit 1,
-a kill, more than 180 s, more than 6 GB of address space) is listed as BAD. Seeded: the same
-files give the same mutations. Exits 1 when any case is BAD.
+0 / +-90000 (a decimal one; an integer in a file without decimals), every such number nan, its
+header line alone, its body without the header, three copies of its first row, and UTF-16;
+``--cell-fields`` adds the cell file with each of its numbers at 0 / -1 / 1e9 / 1e-9 in turn. A
+command must then exit 0, or exit 2 with exactly one ``error: ...`` line on stderr and no output;
+anything else (a traceback, a warning line, exit 1, a kill, more than 180 s, more than 6 GB of
+address space) is listed as BAD. Seeded: the same files give the same mutations. Exits 1 when any
+case is BAD.
 """
 
 from __future__ import annotations
@@ -48,6 +51,36 @@ def mutations(data: bytes, rng: random.Random) -> dict[str, bytes]:
         out["no_header"] = rest
         out["dup_lines"] = first + b"\n" + b"\n".join([rest.split(b"\n", 1)[0]] * 3) + b"\n"
     out["utf16"] = data.decode("latin-1").encode("utf-16")
+    return out
+
+
+def cell_field_mutations(data: bytes) -> dict[str, bytes]:
+    """A cell file with one number (or every number of one vector) set to 0, -1, 1e9 or 1e-9, by
+    ``field=value``: the extremes of each speed, limit and offset one at a time (``--cell-fields``)."""
+    import yaml
+
+    base = yaml.safe_load(data)
+    fields: list[list] = []
+
+    def walk(x, path):
+        if isinstance(x, dict):
+            for k, val in x.items():
+                walk(val, path + [k])
+        elif (isinstance(x, list) and x and all(isinstance(e, (int, float)) for e in x)) or (
+                isinstance(x, (int, float)) and not isinstance(x, bool)):
+            fields.append(path)
+
+    walk(base, [])
+    out = {}
+    for path in fields:
+        for value in (0, -1, 1e9, 1e-9):
+            doc = yaml.safe_load(data)
+            node = doc
+            for k in path[:-1]:
+                node = node[k]
+            old = node[path[-1]]
+            node[path[-1]] = [value] * len(old) if isinstance(old, list) else value
+            out[f"{'.'.join(map(str, path))}={value:g}"] = yaml.safe_dump(doc).encode()
     return out
 
 
@@ -119,6 +152,8 @@ def main() -> int:
     ap.add_argument("--demo", type=Path, default=REPO / "out/demo", help="a finished `make demo` run folder")
     ap.add_argument("--work", type=Path, default=Path("/tmp/hostile"), help="scratch folder (replaced)")
     ap.add_argument("--neu", type=Path, default=REPO.parent / "shared/datasets/neu-det", help="NEU-DET folder")
+    ap.add_argument("--cell-fields", action="store_true",
+                    help="also set each number of the cell file to 0 / -1 / 1e9 / 1e-9 in turn (robot check, ~160 runs)")
     ap.add_argument("--only", default="", help="comma-separated substrings of case names to run")
     a = ap.parse_args()
     demo = a.demo
@@ -168,6 +203,8 @@ def main() -> int:
     for name, fname, argv in cases(v, cal):
         data = (v / fname).read_bytes()
         muts = mutations(data, rng)   # drawn for every case, so --only gives the same mutations as a full run
+        if a.cell_fields and name == "robot check cell":
+            muts.update(cell_field_mutations(data))
         if only and not any(o in name for o in only):
             continue
         for tag, blob in [("valid", data)] + list(muts.items()):
@@ -189,8 +226,8 @@ def main() -> int:
                 rc, err = "timeout", ""
             runs += 1
             lines = err.strip().splitlines()
-            ok = (rc == 0 and (tag != "empty" or name in EMPTY_IS_VALID)) or (rc == 2 and len(lines) == 1 and lines[0].startswith("error: ")
-                                                  and not out.exists())
+            refused = rc == 2 and len(lines) == 1 and lines[0].startswith("error: ") and not out.exists()
+            ok = (rc == 0 and (tag != "empty" or name in EMPTY_IS_VALID)) or refused
             ok = ok and (rc == 0 or tag != "valid") and "Traceback" not in err
             print(f"{'ok ' if ok else 'BAD'} {name:24s} {tag:12s} rc={rc} {lines[-1][:140] if lines else ''}",
                   flush=True)
