@@ -91,6 +91,9 @@ def cases(v: Path, cal: Path) -> list[tuple[str, str, object]]:
     he, cam = v / "hand_eye.yaml", v / "camera.yaml"
     return [
         ("plan", "cloud.pcd", lambda f: ["plan", f, "--out", "{O}", "-q", "--no-figures"]),
+        *[(f"plan cloud{ext}", f"cloud{ext}", lambda f: ["plan", f, "--out", "{O}", "-q", "--no-figures",
+                                                       "-c", v / "plan_config.yaml"])
+          for ext in (".ply", ".xyz", ".csv", ".npy")],
         ("plan config", "plan_config.yaml", lambda f: ["plan", v / "cloud.pcd", "-c", f, "--out", "{O}", "-q",
                                                        "--no-figures"]),
         ("robot check toolpaths", "toolpaths.csv",
@@ -181,6 +184,10 @@ def main() -> int:
         shutil.copy(src, v / name)
     shutil.copytree(demo / "inspection_run/run", v / "run")
     shutil.copytree(maps, v / "maps")
+    from lmdrepair.io.pointcloud import read_point_cloud, write_point_cloud   # the same cloud in the other formats
+    pts = read_point_cloud(v / "cloud.pcd")
+    for ext in (".ply", ".xyz", ".csv", ".npy"):
+        write_point_cloud(v / f"cloud{ext}", pts)
     params = json.loads((v / "plan.json").read_text())["parameters"]   # the demo plan's own, as a --config file
     (v / "plan_config.yaml").write_text("".join(f"{k}: {json.dumps(x)}\n" for k, x in params.items() if x is not None))
     for kind in ("crazing", "inclusion", "patches", "pitted_surface", "rolled-in_scale", "scratches"):

@@ -110,3 +110,13 @@ def test_outputs_get_normal_permissions(tmp_path):
         os.umask(mask)
     assert stat.S_IMODE(f.stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755
+
+
+def test_garbled_npy_header_message_is_the_same_every_run(tmp_path):
+    """numpy's header parser named an AST node by its address (`<ast.Name object at 0x7fcc...>`)."""
+    f = tmp_path / "c.npy"
+    np.save(f, np.zeros((4, 3)))
+    f.write_bytes(f.read_bytes().replace(b"(4, 3)", b"(nan, 3)"))
+    with pytest.raises(InputError) as exc:
+        read_point_cloud(f)
+    assert "cannot parse point cloud" in str(exc.value) and " at 0x" not in str(exc.value)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +65,9 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
         raise
     except (ValueError, KeyError, IndexError, UnicodeDecodeError, EOFError, OSError, OverflowError,
             TypeError) as exc:
-        raise InputError(f"{path}: cannot parse point cloud ({exc})") from None
+        # numpy's header parser may name a Python object by its address: keep the message reproducible
+        why = re.sub(r" at 0x[0-9a-fA-F]+", "", str(exc))
+        raise InputError(f"{path}: cannot parse point cloud ({why})") from None
     pts = np.ascontiguousarray(pts, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise InputError(f"{path}: expected x y z columns, got shape {pts.shape}")
