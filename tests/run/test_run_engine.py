@@ -184,3 +184,27 @@ def test_missing_input_file(tmp_path, capsys):
                  "--cloud", str(tmp_path / "nope.pcd")]) == 2
     assert "--cloud" in _one_line_error(capsys)
     shutil.rmtree(tmp_path / "o", ignore_errors=True)
+
+
+def test_a_given_file_starts_the_run_at_the_stage_it_replaces(tmp_path, capsys):
+    """--cloud without --from used to start at plan-inspection and fail there on a real cell (no camera file);
+    a given map's error named the copy inside the run folder, not the user's file."""
+    import numpy as np
+
+    from lmdrepair.io.pointcloud import write_point_cloud
+
+    cell, part = case_files("small")
+    th, z = np.meshgrid(np.radians(np.linspace(0, 60, 40)), np.linspace(10, 40, 30))
+    write_point_cloud(tmp_path / "scan.pcd", np.column_stack([30 * np.cos(th.ravel()), 30 * np.sin(th.ravel()),
+                                                               z.ravel()]))
+    out = tmp_path / "o"
+    assert main(["run", "--cell", str(cell), "--part", str(part), "--out", str(out), "--cloud",
+                 str(tmp_path / "scan.pcd"), "--to", "cloud", "--json"]) == 0
+    stages = {s["name"]: s["status"] for s in json.loads(capsys.readouterr().out)["stages"]}
+    assert stages["cloud"] == "done" and stages["plan-inspection"] == "not run" and stages["inspect"] == "not run"
+    (tmp_path / "map.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    (tmp_path / "spatial_map.json").write_text(json.dumps({"px_per_mm": 3.0, "radius_mm": 30.0, "width_px": 565,
+                                                           "height_px": 360}))
+    assert main(["run", "--cell", str(cell), "--part", str(part), "--out", str(tmp_path / "o2"), "--map",
+                 str(tmp_path / "map.png"), "--auto"]) == 2
+    assert f"stage stitch: {tmp_path / 'map.png'}: not a readable image" in _one_line_error(capsys)

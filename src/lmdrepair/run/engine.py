@@ -96,7 +96,9 @@ def run_pipeline(cell: Path, part: Path, out: Path, *, virtual: bool = False, au
     is reused. Without ``auto`` the run stops after localization so the operator can review the
     regions (``lmdrepair review OUT``), unless a saved review exists or the run starts later.
     An :class:`LmdError` in a stage is re-raised as one line naming the stage; the folders of
-    finished stages stay, and ``--from`` that stage resumes.
+    finished stages stay, and ``--from`` that stage resumes. Without ``from_stage``, a file given in
+    ``inputs`` starts the run at the stage it replaces (the earliest of them): ``--cloud`` at ``cloud``,
+    ``--tof-readings`` at ``scan-tof``, ``--map`` at ``stitch``, ``--inspection-run`` at ``inspect``.
     """
     cell, part, out = Path(cell), Path(part), Path(out)
     cell_cfg, part_cfg = load_cell(cell), load_part(part)
@@ -107,6 +109,10 @@ def run_pipeline(cell: Path, part: Path, out: Path, *, virtual: bool = False, au
                      ("--tof-readings", inputs.tof_readings), ("--cloud", inputs.cloud)):
         if p is not None and not Path(p).exists():
             raise InputError(f"{label} {p}: not found")
+    if from_stage is None:   # a file from the cell replaces the stage that makes it: the run starts there
+        from_stage = next((name for name, given in (("inspect", inputs.inspection_run), ("stitch", inputs.map_image),
+                                                     ("scan-tof", inputs.tof_readings), ("cloud", inputs.cloud))
+                           if given is not None), None)
     i0 = _stage_index(from_stage, 0)
     i1 = _stage_index(to_stage, len(STAGES) - 1)
     if i1 < i0:

@@ -286,6 +286,12 @@ def _stitch(ctx: RunContext, stage: Path) -> dict:
         if not sm.is_file():
             sm = img_path.with_suffix(".json")
         smap = read_spatial_map(sm)
+        from lmdrepair.detect.imageio import read_image
+
+        img = read_image(img_path)   # checked here, so that an error names the user's file, not the copy
+        if (img.shape[1], img.shape[0]) != (smap.width_px, smap.height_px):
+            raise InputError(f"--map {img_path}: {img.shape[1]} x {img.shape[0]} px but {sm.name} describes a "
+                             f"{smap.width_px} x {smap.height_px} px map")
         shutil.copyfile(img_path, stage / "map.png")
         _json(stage / "spatial_map.json", smap.to_json())
         method = f"given map {img_path}"
