@@ -195,8 +195,8 @@ def run_tof_plan(part: Workpiece, plan: ToFScanPlan, seed: int | None = None) ->
     rate = plan.sensor.sampling_rate_hz
     T_ts = T_tcp_tof(plan.tool)
     segs, _ = _segments(plan)
-    n_total = sum(math.floor(seg[1] * rate) + 1 for seg in segs if seg[-2] and math.isfinite(seg[1] * rate))
-    if any(seg[-2] and not math.isfinite(seg[1] * rate) for seg in segs) or n_total > max_points():
+    n_total = sum(seg[1] * rate + 1 for seg in segs if seg[-2])   # readings of the triggered moves
+    if not n_total <= max_points():   # also a non-finite duration
         raise LimitError(f"ToF scan plan: its traces at {rate:g} Hz would give more than {max_points():,} readings "
                          "(raise it with LMDREPAIR_MAX_POINTS)")
     times, ids, poses, angs = [], [], [], []
