@@ -68,6 +68,36 @@ def test_seam_in_largest_gap():
     assert 20 < np.degrees(seam) < 349
 
 
+def _last_bit_noise(a, seed):
+    """``a`` with each value moved by -1, 0 or +1 ulp: what another CPU's arctan2 may return."""
+    step = np.random.default_rng(seed).integers(-1, 2, a.shape)
+    return np.where(step > 0, np.nextafter(a, np.inf), np.where(step < 0, np.nextafter(a, -np.inf), a))
+
+
+def test_seam_of_a_regular_full_ring_does_not_follow_rounding():
+    # 360 columns 1 deg apart: 360 equal gaps, which argmax told apart by their last bit
+    t = np.repeat(np.radians(np.arange(360.0)), 5)
+    seams = {largest_gap_seam(_last_bit_noise(t, s))[0] for s in range(20)}
+    assert max(seams) - min(seams) < 1e-12
+    assert np.degrees(min(seams)) == pytest.approx(0.5)  # the first gap from 0 rad
+
+
+def test_seam_of_a_full_ring_goes_where_the_least_damage_is():
+    t = np.repeat(np.radians(np.arange(360.0)), 5)
+    deg = np.degrees(t)
+    # two worn patches round the turn, at 40 and 250 deg
+    height = 100.0 - 3.0 * np.exp(-(wrap_deg(deg - 40.0) / 30.0) ** 2) - 2.0 * np.exp(-(wrap_deg(deg - 250.0) / 30.0) ** 2)
+    seams = {largest_gap_seam(_last_bit_noise(t, s), height)[0] for s in range(20)}
+    assert max(seams) - min(seams) < 1e-12
+    # the soundest metal is furthest from both: 145 deg, 105 deg from each
+    assert 135 < np.degrees(min(seams)) < 155
+
+
+def test_seam_height_is_ignored_where_one_gap_is_largest():
+    t = np.radians(np.r_[np.arange(350, 360), np.arange(0, 20)])
+    assert largest_gap_seam(t, np.arange(len(t), dtype=float)) == largest_gap_seam(t)
+
+
 @settings(max_examples=200, deadline=None)
 @given(w=st.floats(-179, 179), p=st.floats(-89, 89), r=st.floats(-179, 179))
 def test_wpr_roundtrip(w, p, r):

@@ -24,6 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 TWO_PI = 2.0 * np.pi
+SEAM_GAP_TIE_RAD = 1e-9
+"""angular gaps (rad) closer than this to the largest count as equally large (:func:`largest_gap_seam`);
+far above arctan2's rounding (~1e-15 rad), far below any scan's point spacing (1e-6 mm at r = 1 m)"""
+SEAM_HEIGHT_TIE_MM = 1e-9
+"""mean heights (mm) this close count as equal when :func:`largest_gap_seam` chooses among equal gaps"""
 
 
 class ProcessingSystem(str, enum.Enum):
@@ -59,17 +64,41 @@ def cartesian_to_spherical(xyz: np.ndarray) -> np.ndarray:
     return np.column_stack([rho, theta, phi])
 
 
-def largest_gap_seam(theta: np.ndarray) -> tuple[float, float]:
+def largest_gap_seam(theta: np.ndarray, height: np.ndarray | None = None) -> tuple[float, float]:
     """Seam angle (rad) in the middle of the largest angular gap, and that gap (rad).
 
     Unwrapping from this seam keeps every contiguous patch of data in one
-    piece, also one that straddles 0 deg.
+    piece, also one that straddles 0 deg. Gaps within ``SEAM_GAP_TIE_RAD`` of
+    the largest are equal: a full ring sampled on a regular angular grid has
+    hundreds of them. Among those, with ``height`` ``(N,)`` (mm, build
+    direction: larger is nearer the sound surface), the seam goes where the
+    points on both sides of the gap (within half a gap of it) lie highest on
+    average — where the least damage is cut; then, or without ``height``, the
+    first gap from 0 rad.
     """
-    t = np.sort(np.mod(np.asarray(theta, dtype=float), TWO_PI))
-    if t.size == 0:
+    theta = np.mod(np.asarray(theta, dtype=float), TWO_PI)
+    if theta.size == 0:
         return 0.0, TWO_PI
+    order = np.argsort(theta, kind="stable")
+    t = theta[order]
     gaps = np.diff(np.concatenate([t, [t[0] + TWO_PI]]))
-    i = int(np.argmax(gaps))
+    # argmax alone would pick among equal gaps by their last-bit rounding, which differs between CPUs
+    # (numpy's arctan2 is not correctly rounded and its SIMD variants differ): the seam, and with it
+    # every path split of a ring plan, moved from host to host
+    tied = np.flatnonzero(gaps >= gaps.max() - SEAM_GAP_TIE_RAD)
+    i = int(tied[0])
+    if height is not None and len(tied) > 1:
+        h = np.asarray(height, dtype=float)[order]
+        # mean height of the points within half a gap either side, by prefix sums over the sorted
+        # angles one turn either way (a window may cross 0 rad; with two or more equal gaps each is
+        # at most pi, so a window spans less than a turn and meets no point twice)
+        t3 = np.concatenate([t - TWO_PI, t, t + TWO_PI])
+        csum = np.concatenate([[0.0], np.cumsum(np.tile(h, 3))])
+        g = gaps[tied]
+        lo = np.searchsorted(t3, t[tied] - 0.5 * g, side="left")
+        hi = np.searchsorted(t3, t[tied] + 1.5 * g, side="right")
+        mean = (csum[hi] - csum[lo]) / (hi - lo)
+        i = int(tied[np.flatnonzero(mean >= mean.max() - SEAM_HEIGHT_TIE_MM)[0]])
     return float(np.mod(t[i] + 0.5 * gaps[i], TWO_PI)), float(gaps[i])
 
 

@@ -260,7 +260,8 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     system = cfg.processing_system
     cart = system is ProcessingSystem.CART
     radial, theta = _radial(xyz, system)
-    theta0 = largest_gap_seam(theta)[0] if theta is not None else 0.0
+    # on a full ring the seam goes where the least damage is (h = side * radial: higher is sounder)
+    theta0 = largest_gap_seam(theta, side * radial)[0] if theta is not None else 0.0
     r0 = 1.0 if cart else float(np.abs(radial).max())
     uvh = Unwrapping(system, r0, theta0, side).forward(xyz)
     h = uvh[:, 2]
