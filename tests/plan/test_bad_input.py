@@ -80,6 +80,19 @@ def test_too_few_points(capsys, tmp_path):
     _assert_fails(capsys, tmp_path, f, "at least 3")
 
 
+def test_cloud_in_metres(capsys, tmp_path):
+    f = tmp_path / "band_m.xyz"
+    np.savetxt(f, sample_cloud("band") / 1000.0)
+    _assert_fails(capsys, tmp_path, f, "band_m.xyz: the cloud spans 0.2")
+    _assert_fails(capsys, tmp_path, f, "a cloud in metres? scale by 1000", "--preset", "band")
+
+
+def test_content_errors_name_the_cloud(capsys, tmp_path):
+    f = tmp_path / "nan.xyz"
+    f.write_text("nan nan nan\n1 2 3\n")
+    _assert_fails(capsys, tmp_path, f, "nan.xyz: need at least 3 distinct finite points, got 1")
+
+
 def test_collinear(capsys, tmp_path):
     z = np.linspace(0, 10, 20)
     pts = np.column_stack([np.full(20, 50.0), np.zeros(20), z])

@@ -256,6 +256,11 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
         raise InputError("no finite points in the cloud (all rows are NaN/inf)")
     if len(xyz) < 3:
         raise InputError(f"need at least 3 distinct finite points, got {len(xyz)}")
+    span = float(np.linalg.norm(xyz.max(axis=0) - xyz.min(axis=0)))
+    if span < cfg.clad_width_mm:
+        # the usual cause is a cloud in metres; without this it fails later as "no clad path survived"
+        raise InputError(f"the cloud spans {span:.3g} mm corner to corner, less than one clad width "
+                         f"({cfg.clad_width_mm:g} mm): coordinates are read in mm (a cloud in metres? scale by 1000)")
     side = 1 if cfg.surface_side is SurfaceSide.external else -1
     system = cfg.processing_system
     cart = system is ProcessingSystem.CART

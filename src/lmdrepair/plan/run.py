@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from lmdrepair.errors import InputError
 from lmdrepair.io.atomic import atomic_output_dir
 from lmdrepair.io.pointcloud import read_point_cloud
 from lmdrepair.plan.config import RepairConfig
@@ -30,7 +31,10 @@ def run_plan(cloud: Path, out: Path, config: RepairConfig, figures: bool = True,
         def progress(stage: str, frac: float) -> None:
             bar.update(task, description=stage, completed=frac)
 
-        plan = plan_repair(points, config, progress=progress)
+        try:
+            plan = plan_repair(points, config, progress=progress)
+        except InputError as exc:  # what is wrong is the cloud's content: name the file
+            raise InputError(f"{cloud}: {exc}") from None
         with atomic_output_dir(out) as stage:
             bar.update(task, description="writing files")
             write_plan_files(plan, stage)
