@@ -29,6 +29,15 @@ def test_text_with_header_and_extra_columns(tmp_path):
     assert np.array_equal(read_point_cloud(g), [[1, 2, 3], [4, 5, 6]])
 
 
+def test_semicolon_separated_text_with_decimal_commas(tmp_path):
+    f = tmp_path / "scan.csv"
+    f.write_text("X;Y;Z;Intensity\n1,5;2;3,25;7\n4;5,5;6;8\n")
+    assert np.array_equal(read_point_cloud(f), [[1.5, 2, 3.25], [4, 5.5, 6]])
+    g = tmp_path / "scan.txt"
+    g.write_text("1.5;2;3\n4;5;6.5\n")
+    assert np.array_equal(read_point_cloud(g), [[1.5, 2, 3], [4, 5, 6.5]])
+
+
 def test_nan_rows_pass_through(tmp_path):
     f = tmp_path / "n.xyz"
     f.write_text("1 2 3\nnan nan nan\n4 5 6\n")

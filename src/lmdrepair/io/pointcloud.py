@@ -97,7 +97,14 @@ def _read_text(path: Path) -> np.ndarray:
     if not lines:
         raise InputError(f"{path}: holds no points")
     check_count(path, "row", len(lines))
-    delim = "," if "," in lines[0] or (len(lines) > 1 and "," in lines[1]) else None
+    head = lines[:2]
+    if any(";" in ln for ln in head):
+        # semicolon-separated exports (spreadsheets in locales whose decimal mark is a comma)
+        delim = ";"
+        if any("," in ln for ln in lines[:3]):
+            lines = [ln.replace(",", ".") for ln in lines]
+    else:
+        delim = "," if any("," in ln for ln in head) else None
     cols = [0, 1, 2]
     first = _split(lines[0], delim)
     if not _all_numeric(first):
