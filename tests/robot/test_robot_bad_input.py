@@ -50,7 +50,7 @@ def _expect_error(capsys, tmp_path, args, needle):
     # a headstock angle far past the cell's travel: refused before any transition is sampled (1e9 deg once
     # asked for 2e8 travel points and 23 GB)
     (HEADER + "\n" + ROW.format(code=1, speed=10) + "\n1,0,0.5,0.0,100.0,300.0,90.0,0.0,0.0,1e9,10,0,1,0\n",
-     "j1_deg / j2_deg beyond"),
+     "j1_deg 1e+09 is beyond +-100000 deg"),
     (HEADER + "\n" + ROW.format(code=1, speed=10) + "\n1,0,0.5,0.0,100.0,300.0,90.0,0.0,0.0,5000,10,0,1,0\n",
      "j1_deg 5000 is outside the positioner's range -3600..3600"),
 ])

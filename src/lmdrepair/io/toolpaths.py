@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from lmdrepair.errors import InputError
-from lmdrepair.io.limits import MAX_AXIS_DEG, MAX_WPR_DEG, max_coord_mm
+from lmdrepair.io.limits import check_pose_rows, max_coord_mm
 
 TOOLPATH_COLUMNS = ("layer", "point_code", "depth_mm", "x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg",
                     "j1_deg", "speed_mm_s", "nx", "ny", "nz")
@@ -56,11 +56,10 @@ def _check_ranges(path: Path, data: np.ndarray, has_j2: bool) -> None:
     layer = data[:, 0]
     first((layer != np.round(layer)) | (layer < 0), "layer must be a whole number >= 0")
     big = max_coord_mm()
-    first((np.abs(data[:, 2:6]) > big).any(axis=1), f"depth_mm, x_mm, y_mm, z_mm beyond +-{big:g} mm "
-                                                    "(LMDREPAIR_MAX_COORD_MM)")
-    first((np.abs(data[:, 6:9]) > MAX_WPR_DEG).any(axis=1), f"w_deg, p_deg, r_deg beyond +-{MAX_WPR_DEG:g} deg")
-    joints = data[:, [9] + ([len(TOOLPATH_COLUMNS)] if has_j2 else [])]
-    first((np.abs(joints) > MAX_AXIS_DEG).any(axis=1), f"j1_deg / j2_deg beyond +-{MAX_AXIS_DEG:g} deg")
+    first(np.abs(data[:, 2]) > big, f"depth_mm beyond +-{big:g} mm (LMDREPAIR_MAX_COORD_MM)")
+    axes = [9] + ([len(TOOLPATH_COLUMNS)] if has_j2 else [])
+    check_pose_rows(path, data[:, [3, 4, 5, 6, 7, 8] + axes],
+                    ("x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg", "j1_deg", "j2_deg"))
     normal = data[:, 11:14]
     first((np.abs(normal) > 1.1).any(axis=1), "the normal nx, ny, nz is not a unit vector")  # before squaring 1e308
     first(np.abs(np.linalg.norm(normal, axis=1) - 1) > 0.1, "the normal nx, ny, nz is not a unit vector")
