@@ -86,7 +86,8 @@ def test_seam_of_a_full_ring_goes_where_the_least_damage_is():
     t = np.repeat(np.radians(np.arange(360.0)), 5)
     deg = np.degrees(t)
     # two worn patches round the turn, at 40 and 250 deg
-    height = 100.0 - 3.0 * np.exp(-(wrap_deg(deg - 40.0) / 30.0) ** 2) - 2.0 * np.exp(-(wrap_deg(deg - 250.0) / 30.0) ** 2)
+    height = (100.0 - 3.0 * np.exp(-(wrap_deg(deg - 40.0) / 30.0) ** 2)
+              - 2.0 * np.exp(-(wrap_deg(deg - 250.0) / 30.0) ** 2))
     seams = {largest_gap_seam(_last_bit_noise(t, s), height)[0] for s in range(20)}
     assert max(seams) - min(seams) < 1e-12
     # the soundest metal is furthest from both: 145 deg, 105 deg from each
