@@ -55,6 +55,7 @@ def export(weights: Path, out: Path = EXPORT) -> None:
     if out.is_file() and pt.is_file() and pt.read_bytes() == weights.read_bytes():
         return
     out.unlink(missing_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)  # a rebuilt training machine has no exports/ yet
     shutil.copyfile(weights, pt)
     subprocess.run([str(TRAIN / "venv/bin/lmdrepair"), "detect", "export", str(pt), "--out", str(out),
                     "--sample-dir", str(DATA / "images/val"), "--n-samples", "48", "--card", "conf=0.25"],
