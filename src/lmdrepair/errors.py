@@ -13,6 +13,11 @@ class InputError(LmdError):
     """An input file is missing, empty, garbled or holds unusable data."""
 
 
+class NoDamageError(InputError):
+    """The scan holds no damage below the build target: nothing to build (a whole run plans its
+    other regions and reports this one as not planned)."""
+
+
 class ParameterError(LmdError):
     """A parameter is out of range or contradicts another one."""
 

@@ -208,3 +208,39 @@ def test_a_given_file_starts_the_run_at_the_stage_it_replaces(tmp_path, capsys):
     assert main(["run", "--cell", str(cell), "--part", str(part), "--out", str(tmp_path / "o2"), "--map",
                  str(tmp_path / "map.png"), "--auto"]) == 2
     assert f"stage stitch: {tmp_path / 'map.png'}: not a readable image" in _one_line_error(capsys)
+
+
+def test_a_region_with_no_damage_is_reported_not_planned(tmp_path, capsys):
+    """The plan stage plans the other regions; an error in one names it once (the path was doubled, and
+    once the planner named the cloud itself the no-damage region stopped the run instead)."""
+    import numpy as np
+
+    from lmdrepair.io.pointcloud import write_point_cloud
+
+    cell, part = case_files("small")
+    th, z = np.meshgrid(np.radians(np.linspace(0, 60, 61)), np.linspace(10, 40, 31))
+    th, z = th.ravel(), z.ravel()
+    dent = 1.5 * np.clip(1 - ((th - np.radians(30)) / np.radians(12)) ** 2 - ((z - 25) / 8) ** 2, 0, None)
+
+    def cyl(r):
+        return np.column_stack([r * np.cos(th), r * np.sin(th), z])
+
+    write_point_cloud(tmp_path / "scan.pcd", cyl(30 - dent))
+    out = tmp_path / "o"
+    assert main(["run", "--cell", str(cell), "--part", str(part), "--out", str(out), "--cloud",
+                 str(tmp_path / "scan.pcd"), "--to", "cloud"]) == 0
+    write_point_cloud(out / "cloud" / "region_1.pcd", cyl(np.full_like(th, 30.0)))
+    capsys.readouterr()
+    assert main(["run", "--cell", str(cell), "--part", str(part), "--out", str(out), "--from", "plan", "--to",
+                 "plan"]) == 0
+    summary = json.loads((out / "plan" / "summary.json").read_text())
+    assert [r["region"] for r in summary["per_region"]] == [0]
+    assert [r["region"] for r in summary["not_planned"]] == [1]
+    assert summary["not_planned"][0]["reason"].startswith("no damage")
+    write_point_cloud(out / "cloud" / "region_1.pcd", cyl(30 - dent)[:, [2, 1, 0]])  # axis on X
+    capsys.readouterr()
+    assert main(["run", "--cell", str(cell), "--part", str(part), "--out", str(out), "--from", "plan", "--to",
+                 "plan"]) == 2
+    err = _one_line_error(capsys)
+    assert "stage plan: region 1 (cloud/region_1.pcd): the scanned surface" in err, err
+    assert err.count("region_1.pcd") == 1, err

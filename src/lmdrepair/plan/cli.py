@@ -48,6 +48,9 @@ def plan_command(
                                                                "(default 0.25 clad widths)"),
     machining_allowance_mm: Optional[float] = typer.Option(None, help="stock clad above the target, mm"),
     positioner: Optional[str] = typer.Option(None, help="headstock (1 axis) or tilt_rotate (2 axes; SPH)"),
+    check_part_frame: Optional[bool] = typer.Option(None, "--frame-check/--no-frame-check",
+                                                    help="refuse a cloud whose surface does not turn about the "
+                                                         "part frame's Z axis (default on)"),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="write PNG figures and the HTML view"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress display or summary"),
     no_work_limits: bool = typer.Option(False, "--no-work-limits",
@@ -75,7 +78,7 @@ def plan_command(
         transition_speed_mm_s=transition_speed_mm_s, mesh_max_edge_mm=mesh_max_edge_mm,
         contour_clads=contour_clads, cladding_direction=cladding_direction, max_tool_turn_deg=max_tool_turn_deg,
         max_j1_step_deg=max_j1_step_deg, min_damage_depth_mm=min_damage_depth_mm, blend_margin_mm=blend_margin_mm,
-        machining_allowance_mm=machining_allowance_mm, positioner=positioner,
+        machining_allowance_mm=machining_allowance_mm, positioner=positioner, check_part_frame=check_part_frame,
     )
     if layer_offset is not None and float(layer_offset) == int(layer_offset):
         options["layer_offset"] = int(layer_offset)

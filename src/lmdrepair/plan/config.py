@@ -82,6 +82,9 @@ class RepairConfig(BaseModel):
                                                                      "(default: factor x median edge)")
     mesh_edge_factor: float = Field(3.0, gt=1, description="auto mesh edge limit as a multiple of the "
                                                            "median Delaunay edge")
+    check_part_frame: bool = Field(True, description="refuse a CYL/SPH cloud whose surface does not turn about "
+                                                     "the part frame's axis (origin), e.g. one left in the "
+                                                     "scanner's frame (lmdrepair.plan.frame_check)")
 
     @field_validator("build_target_mm", mode="before")
     @classmethod

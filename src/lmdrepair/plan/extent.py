@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmdrepair.errors import InputError
+from lmdrepair.errors import NoDamageError
 from lmdrepair.geometry.coords import TWO_PI, ProcessingSystem, Unwrapping
 
 
@@ -133,7 +133,7 @@ def damage_extent(uvh: np.ndarray, smooth_h_mm: np.ndarray, h_nominal_mm: float,
     hit = damaged(smooth_h_mm, h_nominal_mm, min_damage_depth_mm)
     depth = h_nominal_mm - smooth_h_mm
     if not hit.any():
-        raise InputError(f"no damage deeper than min_damage_depth_mm = {min_damage_depth_mm:g} mm below "
+        raise NoDamageError(f"no damage deeper than min_damage_depth_mm = {min_damage_depth_mm:g} mm below "
                          f"the target")
     uv = uvh[hit, :2]
     system = unwrapping.system

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from lmdrepair.errors import InputError, ParameterError
+from lmdrepair.errors import InputError, NoDamageError, ParameterError
 from lmdrepair.geometry.coords import ProcessingSystem, Unwrapping, cartesian_to_cylindrical, \
     cartesian_to_spherical, largest_gap_seam
 from lmdrepair.plan.clad import CladParameters, clad_axes, clad_parameters, cladding_edge, clipper_offsets, \
@@ -24,6 +24,7 @@ from lmdrepair.plan.config import RepairConfig, SurfaceSide
 from lmdrepair.plan.contour import DamageField, RegionRaster, coverage_fraction, deposit_share, fill_clads, \
     gap_mask, nearer_paths, trimmed_contour_paths, uncovered_distance
 from lmdrepair.plan.extent import DamageExtent, damage_extent, damaged as damaged_vertices
+from lmdrepair.plan.frame_check import part_frame_error
 from lmdrepair.plan.interpolate import drop_short_paths, path_tangents, point_codes, resample_paths
 from lmdrepair.plan.layers import LayerSurface, layer_count, mesh_edges, slice_layer
 from lmdrepair.plan.limits import check_plan_work
@@ -226,7 +227,7 @@ def repair_region(mesh_v: np.ndarray, mesh_f: np.ndarray, smooth_h: np.ndarray, 
     """
     damaged = damaged_vertices(smooth_h, h_nominal, cfg.min_damage_depth_mm)
     if not damaged.any():
-        raise InputError(f"no damage deeper than min_damage_depth_mm = {cfg.min_damage_depth_mm:g} mm below "
+        raise NoDamageError(f"no damage deeper than min_damage_depth_mm = {cfg.min_damage_depth_mm:g} mm below "
                          f"the target")
     corner = damaged[mesh_f].any(axis=1)
     margin = blend_margin_mm(cfg)
@@ -263,6 +264,10 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
                          f"({cfg.clad_width_mm:g} mm): coordinates are read in mm (a cloud in metres? scale by 1000)")
     side = 1 if cfg.surface_side is SurfaceSide.external else -1
     system = cfg.processing_system
+    if cfg.check_part_frame:
+        wrong_frame = part_frame_error(xyz, system, side)
+        if wrong_frame:
+            raise InputError(wrong_frame)
     cart = system is ProcessingSystem.CART
     radial, theta = _radial(xyz, system)
     # on a full ring the seam goes where the least damage is (h = side * radial: higher is sounder)
@@ -284,7 +289,7 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     h_min = float(uvh[:, 2].min())
     edge = h_target - h_min
     if edge - cfg.machining_allowance_mm < cfg.min_build_height_mm:
-        raise InputError(f"no damage below the build target: the cloud lies within "
+        raise NoDamageError(f"no damage below the build target: the cloud lies within "
                          f"{max(edge - cfg.machining_allowance_mm, 0):.3g} mm of {target:g} mm "
                          f"(min_build_height_mm = {cfg.min_build_height_mm:g})")
     report("meshing", 0.05)

@@ -13,11 +13,12 @@ from lmdrepair.plan.export import write_plan_files
 from lmdrepair.plan.planner import RepairPlan, plan_repair
 
 
-def run_plan(cloud: Path, out: Path, config: RepairConfig, figures: bool = True, quiet: bool = False
-             ) -> RepairPlan:
+def run_plan(cloud: Path, out: Path, config: RepairConfig, figures: bool = True, quiet: bool = False,
+             name_cloud: bool = True) -> RepairPlan:
     """Plan the repair of ``cloud`` and write toolpaths.csv, plan.json, layers/, figures into ``out``.
 
-    Nothing is written to ``out`` unless every step succeeds.
+    Nothing is written to ``out`` unless every step succeeds. An :class:`InputError` about the
+    cloud's content is prefixed with its path unless ``name_cloud`` is off (a caller naming it its own way).
     """
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -34,7 +35,9 @@ def run_plan(cloud: Path, out: Path, config: RepairConfig, figures: bool = True,
         try:
             plan = plan_repair(points, config, progress=progress)
         except InputError as exc:  # what is wrong is the cloud's content: name the file
-            raise InputError(f"{cloud}: {exc}") from None
+            if not name_cloud:
+                raise
+            raise type(exc)(f"{cloud}: {exc}") from None
         with atomic_output_dir(out) as stage:
             bar.update(task, description="writing files")
             write_plan_files(plan, stage)

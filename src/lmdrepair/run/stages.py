@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lmdrepair.errors import InputError, LmdError, ParameterError
+from lmdrepair.errors import InputError, LmdError, NoDamageError, ParameterError
 from lmdrepair.io.atomic import atomic_write_bytes, atomic_write_text
 from lmdrepair.io.safeload import load_json_mapping
 from lmdrepair.run.config import CellConfig, PartSpec, repair_values, resolve
@@ -545,13 +545,14 @@ def _plan(ctx: RunContext, stage: Path) -> dict:
     truth = ctx.workpiece().ground_truth()["defects"] if ctx.virtual else []
     for i, k in enumerate(ids):
         try:
-            res = run_plan(ctx.p("cloud", f"region_{k}.pcd"), stage / f"region_{k}", cfg, quiet=True)
-        except LmdError as exc:
+            res = run_plan(ctx.p("cloud", f"region_{k}.pcd"), stage / f"region_{k}", cfg, quiet=True,
+                           name_cloud=False)
+        except NoDamageError as exc:
             # a region whose scan shows no damage below the build target (an operator's box on sound
             # surface, a stain the model took for wear) has nothing to build: say so, plan the others
-            if str(exc).startswith("no damage deeper than"):
-                skipped.append({"region": k, "reason": str(exc)})
-                continue
+            skipped.append({"region": k, "reason": str(exc)})
+            continue
+        except LmdError as exc:
             raise type(exc)(f"region {k} (cloud/region_{k}.pcd): {exc}") from None
         row = {"region": k, "layers": res.n_layers, "processing_paths": res.toolpaths.n_paths,
                "building_edge_mm": round(res.building_edge_mm, 4)}
