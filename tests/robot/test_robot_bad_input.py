@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 import yaml
 
@@ -157,5 +159,10 @@ def test_cladding_speed_below_one_step_of_the_unit(capsys, tmp_path, unit, speed
     cfg = tmp_path / "cell.yaml"
     cfg.write_text(f"program:\n  process_speed_unit: {unit}\n")
     _expect_error(capsys, tmp_path, ["robot", "program", str(p), "--cell", str(cfg)], needle)
-    # the check has no program to write: it runs
+    # the check has no program to write: it runs, and says what `robot program` will refuse
+    capsys.readouterr()
     assert main(["robot", "check", str(p), "--out", str(tmp_path / "chk"), "--cell", str(cfg), "--no-figures"]) == 0
+    assert "1 cladding speeds are below" in capsys.readouterr().err
+    check = json.loads((tmp_path / "chk" / "check.json").read_text())
+    assert check["speeds_below_program_step"] == 1
+    assert check["slowest_program_speed_mm_s"] == pytest.approx(1.0 if unit == "mm/sec" else 1 / 6, abs=1e-4)

@@ -198,6 +198,12 @@ def programmed_speeds_mm_s(v_mm_s: np.ndarray, unit: str) -> np.ndarray:
     return _speed_steps(v_mm_s, unit) * SPEED_UNIT_MM_S[unit]
 
 
+def below_slowest_speed(v_mm_s: np.ndarray, unit: str) -> np.ndarray:
+    """Indices of the planned speeds (N,) mm/s under one whole step of ``unit``: a program would write
+    that step, up to twice (or far more than) the planned speed, so `robot program` refuses them."""
+    return np.flatnonzero(np.asarray(v_mm_s, dtype=float) < SPEED_UNIT_MM_S[unit] * (1 - 1e-9))
+
+
 def programmed_speed_error_pct(v_mm_s: np.ndarray, unit: str) -> float:
     """Largest |programmed - planned| / planned over ``v_mm_s`` (N,) at ``unit``'s resolution, %."""
     v = np.asarray(v_mm_s, dtype=float)

@@ -20,7 +20,8 @@ from lmdrepair.io.atomic import atomic_output_dir
 from lmdrepair.io.limits import MAX_LINEAR_SPEED_MM_S
 from lmdrepair.io.safeload import load_json_mapping
 from lmdrepair.io.toolpaths import ToolpathTable, read_toolpaths_csv
-from lmdrepair.robot.cell import Cell, load_cell, programmed_speeds_mm_s, resolved_transforms
+from lmdrepair.robot.cell import SPEED_UNIT_MM_S, Cell, below_slowest_speed, load_cell, programmed_speeds_mm_s, \
+    resolved_transforms
 from lmdrepair.geometry.rotations import matrix_from_wpr
 from lmdrepair.robot.solve import JointSolution, solve_joints, solve_waypoints, uf_poses
 from lmdrepair.robot.timing import MoveTimer, process_segment_times
@@ -431,6 +432,8 @@ def _summary(plan: Plan, cell: Cell, js: JointSolution, trs: list[TransitionMoti
         "path_angles_deg": sorted({float(v) for v in p_vals})[:20],
         "processing_speed_mm_s": {"min": round(float(sp.min()), 3), "avg": round(float(sp.mean()), 3),
                                   "max": round(float(sp.max()), 3)},
+        "speeds_below_program_step": int(len(below_slowest_speed(sp, cell.program.process_speed_unit))),
+        "slowest_program_speed_mm_s": round(SPEED_UNIT_MM_S[cell.program.process_speed_unit], 4),
         "process_segments_axis_limited": axis_limited[0],
         "process_speed_shortfall_max_pct": round(100.0 * axis_limited[1], 2),
         "transition_speed_mm_s": m.transition_speed_mm_s,

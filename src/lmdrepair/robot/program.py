@@ -42,7 +42,8 @@ import numpy as np
 
 from lmdrepair.errors import InputError, ParameterError
 from lmdrepair.io.atomic import atomic_output_dir
-from lmdrepair.robot.cell import SPEED_UNIT_MM_S, Cell, fanuc_speed, load_cell, programmed_speed_error_pct
+from lmdrepair.robot.cell import SPEED_UNIT_MM_S, Cell, below_slowest_speed, fanuc_speed, load_cell, \
+    programmed_speed_error_pct
 from lmdrepair.robot.check import Analysis, _refuse_inputs, analyse, read_plan
 from lmdrepair.robot.solve import config_string
 
@@ -114,8 +115,8 @@ def build_programs(an: Analysis) -> tuple[dict[str, str], dict]:
     pg, io_, mo = cell.program, cell.io, cell.motion
     unit = pg.process_speed_unit
     slowest = SPEED_UNIT_MM_S[unit]
-    bad = np.flatnonzero(t.speed_mm_s < slowest * (1 - 1e-9))
-    if len(bad):  # one whole step would be written, up to twice (or far more than) the planned speed
+    bad = below_slowest_speed(t.speed_mm_s, unit)
+    if len(bad):
         hint = " (process_speed_unit: cm/min writes steps of 0.167 mm/s)" if unit == "mm/sec" else ""
         raise InputError(f"{an.plan.source}: row {int(bad[0]) + 2}: speed_mm_s {t.speed_mm_s[bad[0]]:g} is below "
                          f"the slowest cladding speed a program can write in whole {unit} ({slowest:.3g} mm/s){hint}")
