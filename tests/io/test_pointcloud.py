@@ -129,3 +129,14 @@ def test_garbled_npy_header_message_is_the_same_every_run(tmp_path):
     with pytest.raises(InputError) as exc:
         read_point_cloud(f)
     assert "cannot parse point cloud" in str(exc.value) and " at 0x" not in str(exc.value)
+
+
+@pytest.mark.parametrize("rows", [3, 4])
+def test_npy_of_points_as_columns_is_refused(tmp_path, rows):
+    """A (3, N) array was read as 3 points (the first three x, y, z values) and planned 26 layers."""
+    f = tmp_path / "c.npy"
+    np.save(f, np.vstack([PTS.T, np.ones((rows - 3, len(PTS)))]))
+    with pytest.raises(InputError, match=r"holds the points as columns.*\(N, 3\) rows"):
+        read_point_cloud(f)
+    np.save(f, np.column_stack([PTS, np.ones(len(PTS))]))  # (N, 4): extra columns are still fine
+    assert np.array_equal(read_point_cloud(f), PTS)

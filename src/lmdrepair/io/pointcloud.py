@@ -178,6 +178,10 @@ def _read_npy(path: Path) -> np.ndarray:
         return np.column_stack([arr[n].astype(float) for n in ("x", "y", "z")])
     if arr.ndim != 2 or arr.shape[1] < 3:
         raise InputError(f"{path}: expected an (N, 3) array, got shape {arr.shape}")
+    if arr.shape[0] in (3, 4) and arr.shape[1] > arr.shape[0]:
+        # read as rows it would be 3-4 points made of the first coordinates of many
+        raise InputError(f"{path}: array of shape {arr.shape} holds the points as columns; save it as "
+                         f"(N, 3) rows (np.save(path, points.T))")
     return arr[:, :3].astype(float)
 
 
