@@ -110,6 +110,27 @@ def test_calibrate_camera_cli_on_photos(photos, tmp_path, capsys):
     assert not out2.with_suffix(".png").exists()
 
 
+def test_phone_photos_shot_upright_keep_the_sensor_grid(photos, tmp_path, capsys):
+    """A phone stores an upright shot's pixels as the sensor gives them, landscape, and an EXIF tag
+    (orientation 6) saying to turn it for display; applied, the turn made half the photos 1320 x 2000
+    and they were rejected (or, if most were upright, the intrinsics were those of a rotated camera)."""
+    from PIL import Image
+
+    d, _, _ = photos
+    for k in range(6):
+        im = Image.open(d / f"IMG_{k:04d}.jpg")
+        exif = im.getexif()
+        exif[0x0112] = 6 if k % 2 else 1
+        im.save(tmp_path / f"IMG_{k:04d}.jpg", quality=92, exif=exif.tobytes())
+    out = tmp_path / "cal" / "camera.yaml"
+    assert main(["inspect", "calibrate-camera", str(tmp_path), "--pattern", "9x6", "--square-mm", "25",
+                 "--out", str(out), "--fix-k3"]) == 0
+    cal = read_camera_calibration(out)
+    assert (cal.image_width_px, cal.image_height_px) == (2000, 1320)
+    assert len(cal.per_image_rms_px) == 6 and not cal.images_rejected
+    assert cal.fx_px == pytest.approx(1730, rel=0.01) and cal.cx_px == pytest.approx(1008, abs=15)
+
+
 def test_too_few_boards_is_an_error(photos):
     d, _, _ = photos
     with pytest.raises(InputError, match="found in 1 of 1 image"):

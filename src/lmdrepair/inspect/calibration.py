@@ -466,7 +466,11 @@ def _read_grey(path: Path) -> np.ndarray | None:
 
     from lmdrepair.io.native import quiet_call
 
-    img, _ = quiet_call(cv2.imread, str(path), cv2.IMREAD_GRAYSCALE)   # a damaged photo is listed, not shouted
+    # the sensor's own pixel grid, as the camera's video frames have it: a phone photo shot upright is
+    # stored landscape with an EXIF turn, which applied would make it 720 x 1280 beside 1280 x 720 ones
+    # (rejected) or, if most were upright, calibrate a rotated camera
+    flags = cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION
+    img, _ = quiet_call(cv2.imread, str(path), flags)   # a damaged photo is listed, not shouted
     return img
 
 
