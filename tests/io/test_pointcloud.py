@@ -36,6 +36,9 @@ def test_semicolon_separated_text_with_decimal_commas(tmp_path):
     g = tmp_path / "scan.txt"
     g.write_text("1.5;2;3\n4;5;6.5\n")
     assert np.array_equal(read_point_cloud(g), [[1.5, 2, 3], [4, 5, 6.5]])
+    h = tmp_path / "late.csv"  # whole numbers on the first rows, the first decimal comma on row 5
+    h.write_text("x;y;z\n1;2;3\n4;5;6\n7;8;9\n1;2;3,5\n")
+    assert np.array_equal(read_point_cloud(h)[-1], [1, 2, 3.5])
 
 
 def test_nan_rows_pass_through(tmp_path):

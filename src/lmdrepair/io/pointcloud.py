@@ -101,7 +101,7 @@ def _read_text(path: Path) -> np.ndarray:
     if any(";" in ln for ln in head):
         # semicolon-separated exports (spreadsheets in locales whose decimal mark is a comma)
         delim = ";"
-        if any("," in ln for ln in lines[:3]):
+        if any("," in ln for ln in lines):  # a decimal comma may first show on any row ("1;2;3" before it)
             lines = [ln.replace(",", ".") for ln in lines]
     else:
         delim = "," if any("," in ln for ln in head) else None
