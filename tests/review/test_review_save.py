@@ -34,6 +34,7 @@ def _one_line_error(capsys) -> str:
     (lambda r: r[0].pop("box_px"), "missing field box_px"),
     (lambda r: r[1].update(id=r[0]["id"]), "distinct integer"),
     (lambda r: r[0].update(polygon_px=[[1, 2], [3, 4]]), "at least 3 points"),
+    (lambda r: r[0].update(polygon_px=[[1, 2], [3, 4], [1e308, 5]]), "polygon_px point [1e+308, 5.0] lies outside"),
     (lambda r: r[0].update(detected_index=99), "not one of the"),
     (lambda r: r.append({"id": 50, "origin": "robot", "status": "accepted", "box_px": [1, 1, 9, 9]}), "origin"),
 ])

@@ -26,6 +26,18 @@ def xyzwpr_from_pose(T: np.ndarray) -> list[float]:
     return [float(v) for v in np.concatenate([T[:3, 3], wpr_from_matrix(T[:3, :3])])]
 
 
+def is_rigid(T: np.ndarray, atol: float = 1e-6) -> bool:
+    """Whether a finite 4x4 ``T`` is a rigid transform: orthonormal, right-handed rotation and last
+    row 0 0 0 1 (a huge entry just fails, without overflow warnings)."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return False
+    R = T[:3, :3]
+    with np.errstate(over="ignore", invalid="ignore"):
+        return bool(np.allclose(T[3], [0, 0, 0, 1], atol=1e-9) and np.allclose(R.T @ R, np.eye(3), atol=atol)
+                    and np.linalg.det(R) >= 0)
+
+
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4x4 transform to ``(N, 3)`` points; ``T`` may also be ``(N, 4, 4)``, one per point."""
     p = np.asarray(points, dtype=float)

@@ -43,6 +43,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from lmdrepair.errors import InputError, ParameterError, validated
+from lmdrepair.geometry.frames import is_rigid
 from lmdrepair.io.figures import figure_png
 from lmdrepair.io.safeload import load_yaml_mapping
 
@@ -227,11 +228,7 @@ def _matrix(v, what: str) -> np.ndarray:
     T = np.asarray(v, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ParameterError(f"{what}: expected a finite 4x4 matrix")
-    R = T[:3, :3]
-    with np.errstate(over="ignore", invalid="ignore"):   # a huge entry fails the test, quietly
-        rigid = np.allclose(T[3], [0, 0, 0, 1], atol=1e-9) and np.allclose(R.T @ R, np.eye(3), atol=1e-6) \
-            and np.linalg.det(R) >= 0
-    if not rigid:
+    if not is_rigid(T):
         raise ParameterError(f"{what}: not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)")
     t = T[:3, 3]
     scale = float(np.abs(t).max())

@@ -50,9 +50,10 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
 from lmdrepair.errors import InputError, validated
+from lmdrepair.geometry.frames import is_rigid
 from lmdrepair.inspect.calibration import (CameraCalibration, HandEyeCalibration, _CameraFile, _HandEyeFile,
                                            hand_eye_from_dict)
-from lmdrepair.io.limits import MAX_AXIS_DEG, check_pose_rows
+from lmdrepair.io.limits import MAX_AXIS_DEG, check_pose_rows, max_coord_mm
 from lmdrepair.io.native import captured, quiet_call, reason, split_decoder_lines
 from lmdrepair.io.safeload import load_yaml_mapping
 
@@ -147,6 +148,13 @@ def read_run_meta(path: str | os.PathLike) -> RunMeta:
         T = np.asarray(c.camera_pose_world_mm, float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise InputError(f"{path}: cycles.{i}.camera_pose_world_mm: expected a finite 4x4 matrix")
+        if not is_rigid(T):
+            raise InputError(f"{path}: cycles.{i}.camera_pose_world_mm: not a rigid transform (rotation not "
+                             f"orthonormal or last row not 0 0 0 1)")
+        far = float(np.abs(T[:3, 3]).max())
+        if far > max_coord_mm():
+            raise InputError(f"{path}: cycles.{i}.camera_pose_world_mm: camera {far:.4g} mm from the world origin "
+                             f"(more than LMDREPAIR_MAX_COORD_MM = {max_coord_mm():g})")
         if c.cycle != i:
             raise InputError(f"{path}: cycles.{i}.cycle is {c.cycle}; cycles must be numbered 0, 1, 2 ... in order")
     return meta

@@ -5,7 +5,7 @@ origin) and takes every point below the build target as damage. A cloud left
 in the scanner's or the robot's frame, or with its axis along X, is still
 unwrapped without complaint: the whole offset or tilt becomes "damage", and the
 plan builds tens of layers where a few were needed (a band case rotated onto
-X plans 37 layers instead of 5). Two measurements, both blind to how deep the
+X plans 37 layers instead of 5). Three measurements, all blind to how deep the
 real damage is:
 
 - **twist**: on a surface of revolution about Z every normal lies in a plane

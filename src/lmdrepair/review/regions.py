@@ -145,6 +145,10 @@ def validate_regions(payload: object, width_px: int, height_px: int, full_turn: 
             pts.append([_num(p[0], f"{where}: polygon_px"), _num(p[1], f"{where}: polygon_px")])
         if pts and len(pts) < 3:
             raise InputError(f"{where}: polygon_px needs at least 3 points (or none)")
+        outside = [q for q in pts if not (-1.0 <= q[0] <= x_max + 1.0 and -1.0 <= q[1] <= height_px + 1.0)]
+        if outside:
+            raise InputError(f"{where}: polygon_px point {[round(v, 1) for v in outside[0]]} lies outside the "
+                             f"{width_px} x {height_px} px map")
         di = r.get("detected_index")
         if di is not None and (isinstance(di, bool) or not isinstance(di, int)):
             raise InputError(f"{where}: detected_index must be an integer or null")
