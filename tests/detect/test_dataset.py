@@ -46,6 +46,47 @@ def test_voc_to_yolo_labels_and_split(tmp_path):
     assert json.loads((out / "split.json").read_text())["seed"] == 3
 
 
+@pytest.mark.parametrize("images, annotations, nest", [("IMAGES", "ANNOTATIONS", False),
+                                                      ("JPEGImages", "Annotations", False),
+                                                      ("images", "annotations", True)])
+def test_neu_det_as_distributed_and_voc_layouts(tmp_path, images, annotations, nest):
+    """NEU-DET's own IMAGES/ + ANNOTATIONS/, VOC's JPEGImages/ + Annotations/ and class sub-folders
+    were 'not a NEU-DET-layout folder'; other spellings of the class names were unknown classes."""
+    src = _neu_folder(tmp_path / "ours")
+    ref, classes = ds.load_voc_folder(src)
+    other = tmp_path / "other"
+    for p in sorted((src / "images").iterdir()):
+        d = other / images / (p.stem.rsplit("_", 1)[0] if nest else "")
+        d.mkdir(parents=True, exist_ok=True)
+        d.joinpath(p.name).write_bytes(p.read_bytes())
+    (other / annotations).mkdir()
+    for p in sorted((src / "annotations").iterdir()):  # spelt as some copies spell them
+        text = p.read_text().replace("<name>crazing</name>", "<name>Crazing</name>")
+        (other / annotations / p.name).write_text(text)
+    assert ds.voc_layout(other) == (other / images, other / annotations)
+    got, got_classes = ds.load_voc_folder(other)
+    assert got_classes == classes == list(ds.NEU_CLASSES)
+    assert [a.image.name for a in got] == [a.image.name for a in ref]
+    for a, b in zip(got, ref):
+        assert np.array_equal(a.boxes, b.boxes) and np.array_equal(a.classes, b.classes)
+
+
+def test_canonical_class_names():
+    assert ds.canonical_class("Rolled-in Scale") == ds.canonical_class("rolled_in_scale") \
+        == ds.canonical_class(" rolled-in_scale ") == "rolled_in_scale"
+    assert ds.canonical_class("pitted_surface") != ds.canonical_class("patches")
+
+
+def test_two_images_of_one_name_in_class_folders_are_refused(tmp_path):
+    src = tmp_path / "neu"
+    for cls in ("a", "b"):
+        (src / "images" / cls).mkdir(parents=True)
+        cv2.imwrite(str(src / "images" / cls / "x_1.jpg"), np.full((20, 20), 100, np.uint8))
+    write_voc(src, "x_1", 20, 20, [("crazing", 1, 1, 9, 9)])
+    with pytest.raises(InputError, match="two images named 'x_1'"):
+        ds.load_voc_folder(src)
+
+
 def test_images_without_annotation_name_the_file(tmp_path):
     src = _neu_folder(tmp_path / "neu", 2)
     (src / "annotations" / "patches_1.xml").unlink()

@@ -44,9 +44,9 @@ def dataset(
     fr = _fractions(split)
     names = [c.strip() for c in classes.split(",")] if classes else None
     check_output_dir(out)  # a file, an input or a busy folder fails before the conversion
-    if (src / "masks").is_dir() and not (src / "annotations").is_dir():
+    if (src / "masks").is_dir() and ds.voc_layout(src) is None:
         summary = ds.convert_masks(src, out, fr, seed, names or ("damage",), tile, overlap, empty_fraction)
-    elif (src / "annotations").is_dir() or (src / "images").is_dir():
+    elif ds.voc_layout(src) is not None or (src / "images").is_dir():
         summary = ds.convert_voc(src, out, fr, seed, names)
     else:
         raise InputError(f"{src}: neither NEU-DET layout (images/ + annotations/) nor mask layout (images/ + masks/)")
@@ -104,9 +104,10 @@ def val(
 
         check_output_dir(out)
     from lmdrepair.detect import registry
+    from lmdrepair.detect.dataset import voc_layout
     from lmdrepair.detect.val import per_class_table, validate
 
-    if (data / "masks").is_dir() and not (data / "annotations").is_dir():
+    if (data / "masks").is_dir() and voc_layout(data) is None:
         from lmdrepair.detect.mapval import per_kind_table, validate_maps
         from lmdrepair.progress import progress_callback
 

@@ -60,6 +60,47 @@ def list_images(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
 
 
+IMAGE_DIR_NAMES: tuple[str, ...] = ("images", "jpegimages")
+"""names (any case) of a Pascal VOC folder's image folder: ours and NEU-DET's ``images`` / ``IMAGES``, VOC's ``JPEGImages``"""
+ANNOTATION_DIR_NAMES: tuple[str, ...] = ("annotations",)
+
+
+def _child_dir(src: Path, names: Sequence[str]) -> Path | None:
+    """The sub-folder of ``src`` named one of ``names``, any case (the lower-case one first)."""
+    for n in names:
+        if (src / n).is_dir():
+            return src / n
+    if not src.is_dir():
+        return None
+    found = sorted(p for p in src.iterdir() if p.is_dir() and p.name.lower() in names)
+    return found[0] if found else None
+
+
+def voc_layout(src: str | Path) -> tuple[Path, Path] | None:
+    """``(images, annotations)`` folders of a Pascal VOC / NEU-DET folder, or None when it is not one.
+
+    Understood: ``images/`` + ``annotations/`` (ours), ``IMAGES/`` + ``ANNOTATIONS/`` (NEU-DET as
+    distributed), ``JPEGImages/`` + ``Annotations/`` (VOC), any case.
+    """
+    src = Path(src)
+    img, ann = _child_dir(src, IMAGE_DIR_NAMES), _child_dir(src, ANNOTATION_DIR_NAMES)
+    return (img, ann) if img is not None and ann is not None else None
+
+
+def canonical_class(name: str) -> str:
+    """A class name compared across spellings: ``Rolled-in Scale`` = ``rolled_in_scale`` = ``rolled-in_scale``."""
+    return "_".join(name.strip().lower().replace("-", " ").replace("_", " ").split())
+
+
+def _voc_images(img_dir: Path) -> list[Path]:
+    """The images of a VOC image folder, or of its class sub-folders (``images/crazing/*.jpg``, as some
+    NEU-DET copies are arranged) when it holds none itself; sorted by path."""
+    images = list_images(img_dir)
+    if images:
+        return images
+    return sorted(p for p in img_dir.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+
+
 def _layout_images(src: Path, layout: str) -> list[Path]:
     """The images of ``src/images``; an :class:`InputError` naming ``layout`` when there are none."""
     img_dir = src / "images"
@@ -89,9 +130,10 @@ def read_voc(xml_path: str | Path, classes: Sequence[str]) -> tuple[int, int, np
     except (TypeError, ValueError):
         width = height = 0
     boxes, cls = [], []
+    index = {canonical_class(c): i for i, c in enumerate(classes)}
     for obj in root.iter("object"):
         name = (obj.findtext("name") or "").strip()
-        if name not in classes:
+        if canonical_class(name) not in index:
             raise InputError(f"{xml_path}: unknown class {name!r} (known: {', '.join(classes)})")
         bb = obj.find("bndbox")
         try:
@@ -100,7 +142,7 @@ def read_voc(xml_path: str | Path, classes: Sequence[str]) -> tuple[int, int, np
             raise InputError(f"{xml_path}: object {name!r} has no valid <bndbox>") from None
         _check_voc_box(xml_path, len(boxes), name, box, width, height)
         boxes.append(box)
-        cls.append(classes.index(name))
+        cls.append(index[canonical_class(name)])
     return width, height, np.asarray(boxes, np.float64).reshape(-1, 4), np.asarray(cls, np.int64)
 
 
@@ -128,31 +170,48 @@ def image_size(path: Path) -> tuple[int, int]:
 
 
 def load_voc_folder(src: str | Path, classes: Sequence[str] | None = None) -> tuple[list[Annotation], list[str]]:
-    """Read a NEU-DET-layout folder: every image must have ``annotations/<stem>.xml``.
+    """Read a NEU-DET-layout folder (:func:`voc_layout`): every image must have ``<stem>.xml`` in the
+    annotations folder (or one of its sub-folders).
 
-    ``classes`` defaults to the NEU-DET six when every name found is one of them,
-    else to the sorted set of names in the XML files. Boxes are clipped to the image.
+    ``classes`` defaults to the NEU-DET six when every name found is one of them (in any of the
+    spellings :func:`canonical_class` equates), else to the sorted set of names in the XML files.
+    Boxes are clipped to the image.
     """
     src = Path(src)
-    ann_dir = src / "annotations"
-    images = _layout_images(src, "NEU-DET layout images/ + annotations/")
-    missing = [p for p in images if not (ann_dir / f"{p.stem}.xml").is_file()]
+    dirs = voc_layout(src)
+    if dirs is None:
+        raise InputError(f"{src}: not a NEU-DET-layout folder (images/ + annotations/, IMAGES/ + ANNOTATIONS/ "
+                         f"or JPEGImages/ + Annotations/)")
+    img_dir, ann_dir = dirs
+    images = _voc_images(img_dir)
+    if not images:
+        raise InputError(f"{img_dir}: no images")
+    stems = [p.stem for p in images]
+    if len(set(stems)) != len(stems):
+        dup = sorted({s_ for s_ in stems if stems.count(s_) > 1})[0]
+        raise InputError(f"{img_dir}: two images named {dup!r} (one annotation each cannot tell them apart)")
+    xml_of = {p: ann_dir / f"{p.stem}.xml" for p in images}
+    if not all(x.is_file() for x in xml_of.values()):
+        nested = {x.stem: x for x in sorted(ann_dir.rglob("*.xml"))}
+        xml_of = {p: x if x.is_file() else nested.get(p.stem, x) for p, x in xml_of.items()}
+    missing = [p for p in images if not xml_of[p].is_file()]
     if missing:
         more = f" and {len(missing) - 1} more" if len(missing) > 1 else ""
-        raise InputError(f"{missing[0]}: image has no annotation {ann_dir / (missing[0].stem + '.xml')}{more}")
+        raise InputError(f"{missing[0]}: image has no annotation {xml_of[missing[0]]}{more}")
     if classes is None:
         names = set()
         for p in images:
             try:
-                root = ET.parse(ann_dir / f"{p.stem}.xml").getroot()
+                root = ET.parse(xml_of[p]).getroot()
             except ET.ParseError as exc:
-                raise InputError(f"{ann_dir / (p.stem + '.xml')}: not a readable Pascal VOC file ({exc})") from None
+                raise InputError(f"{xml_of[p]}: not a readable Pascal VOC file ({exc})") from None
             names.update((o.findtext("name") or "").strip() for o in root.iter("object"))
-        classes = list(NEU_CLASSES) if names <= set(NEU_CLASSES) else sorted(names)
+        neu = {canonical_class(c) for c in NEU_CLASSES}
+        classes = list(NEU_CLASSES) if {canonical_class(n) for n in names} <= neu else sorted(names)
     classes = list(classes)
     anns = []
     for p in images:
-        w, h, boxes, cls = read_voc(ann_dir / f"{p.stem}.xml", classes)
+        w, h, boxes, cls = read_voc(xml_of[p], classes)
         if w <= 0 or h <= 0:
             w, h = image_size(p)
         boxes = np.clip(boxes, 0, [w, h, w, h])

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lmdrepair.detect.dataset import Annotation, list_images, load_voc_folder
+from lmdrepair.detect.dataset import Annotation, canonical_class, list_images, load_voc_folder, voc_layout
 from lmdrepair.detect.imageio import read_image
 from lmdrepair.detect.metrics import ImageResult, class_thresholds, evaluate
 from lmdrepair.detect.onnx import OnnxDetector
@@ -121,7 +121,7 @@ def load_ground_truth(src: str | Path, split: str = "test") -> tuple[list[Annota
         img_dir = root / data[split]
         lbl_dir = Path(str(img_dir).replace("/images", "/labels", 1)) if "/images" in str(img_dir) else root / "labels"
         return load_yolo_folder(img_dir, lbl_dir, names), names
-    if (src / "annotations").is_dir():
+    if voc_layout(src) is not None:
         return load_voc_folder(src)
     if (src / "images").is_dir() and (src / "labels").is_dir():
         raise InputError(f"{src}: YOLO folder without data.yaml (class names unknown)")
@@ -146,10 +146,11 @@ def validate(
 
     anns, names = load_ground_truth(src, split)
     lut = {}
+    model_index = {canonical_class(n): i for i, n in enumerate(det.names)}
     for i, n in enumerate(names):
-        if n not in det.names:
+        if canonical_class(n) not in model_index:
             raise InputError(f"{src}: class {n!r} is not a class of model {det.path} ({', '.join(det.names)})")
-        lut[i] = det.names.index(n)
+        lut[i] = model_index[canonical_class(n)]
     t0 = time.perf_counter()
     results = []
     for k in range(0, len(anns), batch):
