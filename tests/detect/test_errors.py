@@ -188,3 +188,24 @@ def test_a_users_model_card_is_checked_like_any_input(tmp_path, data_dir, capsys
                     str(tmp_path / "o")], capsys)
     assert rc == 2 and needle in err and err.count("\n") == 1, err
     assert not (tmp_path / "o").exists()
+
+
+def test_pixel_depths_keep_their_meaning(tmp_path):
+    """A 12-bit camera frame saved as 16-bit PNG was divided by 257 (near black), a float image in
+    [0, 1] stretched from its own minimum to maximum (another contrast: 16 NEU-DET boxes instead of 2)."""
+    import cv2
+
+    from lmdrepair.detect.imageio import read_image, to_uint8
+
+    g = np.array([[0, 64], [128, 255]], np.uint8)
+    assert np.array_equal(to_uint8(g.astype(np.uint16) * 257), g)        # 16-bit data
+    twelve = ((g.astype(np.uint32) * 4095 + 127) // 255).astype(np.uint16)
+    assert np.array_equal(to_uint8(twelve), g)                           # 12-bit data in 16 bits
+    assert np.array_equal(to_uint8(g.astype(np.uint16)), g)              # 8-bit values stored as 16 bit
+    assert np.array_equal(to_uint8(g / 255.0), g)                        # float in [0, 1]
+    assert np.array_equal(to_uint8(g.astype(np.float32)), g)             # float in [0, 255]
+    assert np.array_equal(to_uint8(g * 10.0 - 500), [[0, 64], [128, 255]])  # other range: stretched
+    assert to_uint8(np.array([[np.nan, 0.5]]))[0, 0] == 0
+    f = tmp_path / "f.tif"
+    cv2.imwrite(str(f), (g / 255.0).astype(np.float32))
+    assert np.array_equal(read_image(f, color=False), g)

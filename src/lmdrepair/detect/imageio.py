@@ -75,22 +75,44 @@ def _decode(path: Path, what: str) -> np.ndarray:
     return img
 
 
+def to_uint8(img: np.ndarray) -> np.ndarray:
+    """Pixels of any depth → uint8, keeping their meaning where the depth tells it.
+
+    Integers are scaled from the bit depth their largest value needs, rounded up to 8, 10, 12,
+    14 or 16 bits: a 12-bit camera's frames saved as 16-bit PNG (values up to 4095) would be
+    near-black divided by 257. Floats in [0, 1] are taken as that range, floats in [0, 255]
+    as 8-bit values, any other float range is stretched from its minimum to its maximum;
+    NaN pixels become 0.
+    """
+    if img.dtype == np.uint8:
+        return img
+    if img.dtype.kind in "ui":
+        top = int(img.max()) if img.size else 0
+        bits = next((b for b in (8, 10, 12, 14, 16) if top < 2 ** b), 16)
+        scaled = np.clip(img.astype(np.float64), 0, None) * (255.0 / (2 ** bits - 1))
+        return np.clip(np.rint(scaled), 0, 255).astype(np.uint8)
+    f = img.astype(np.float64)
+    finite = np.isfinite(f)
+    if not finite.any():
+        return np.zeros(f.shape, np.uint8)
+    lo, hi = float(f[finite].min()), float(f[finite].max())
+    if lo >= 0 and hi <= 1:
+        f = f * 255.0
+    elif not (lo >= 0 and hi <= 255):
+        f = (f - lo) / (hi - lo) * 255.0 if hi > lo else np.zeros_like(f)
+    return np.clip(np.rint(np.where(finite, f, 0.0)), 0, 255).astype(np.uint8)
+
+
 def read_image(path: str | Path, color: bool = True) -> np.ndarray:
     """Read an image file → (H, W, 3) uint8 BGR (``color``) or (H, W) uint8 gray.
 
-    16-bit images are scaled to 8 bit. Raises :class:`InputError` naming the file when
+    Other pixel types are brought to 8 bit by :func:`to_uint8`. Raises :class:`InputError` naming the file when
     it is missing, unreadable, or has no pixels, and :class:`LimitError` when its header
     claims more than ``LMDREPAIR_MAX_IMAGE_PIXELS`` pixels (default 64 Mpx).
     """
     import cv2
 
-    img = _decode(Path(path), "image")
-    if img.dtype == np.uint16:
-        img = (img / 257).astype(np.uint8)
-    elif img.dtype != np.uint8:
-        f = img.astype(np.float64)
-        lo, hi = np.nanmin(f), np.nanmax(f)
-        img = np.zeros(f.shape, np.uint8) if hi <= lo else ((f - lo) / (hi - lo) * 255).astype(np.uint8)
+    img = to_uint8(_decode(Path(path), "image"))
     if img.ndim == 3 and img.shape[2] == 4:
         img = img[..., :3]
     if color:
