@@ -150,12 +150,12 @@ def test_bad_runs_give_one_line_errors(small_run, tmp_path):
         read_inspection_run(r)
     import yaml
 
-    for name, edit, needle in [("sheared", lambda T: T[2].__setitem__(0, 1e308), "not a rigid transform"),
-                               ("far", lambda T: [T[k].__setitem__(3, 5e6) for k in range(3)], "from the world origin")]:
+    for name, row, col, value, needle in [("sheared", 2, 0, 1e308, "not a rigid transform"),
+                                          ("far", 0, 3, 5e6, "from the world origin")]:
         # a pose entry of 1e308 overflowed in the stitcher's matrix products before its own error line
         r = _copy(good, tmp_path / name)
         meta = yaml.safe_load((r / "run.yaml").read_text())
-        edit(meta["cycles"][0]["camera_pose_world_mm"])
+        meta["cycles"][0]["camera_pose_world_mm"][row][col] = value
         (r / "run.yaml").write_text(yaml.safe_dump(meta))
         with pytest.raises(InputError, match=f"cycles.0.camera_pose_world_mm: .*{needle}"):
             read_inspection_run(r)

@@ -23,6 +23,7 @@ import json
 import math
 import shutil
 import xml.etree.ElementTree as ET
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,7 +62,7 @@ def list_images(folder: Path) -> list[Path]:
 
 
 IMAGE_DIR_NAMES: tuple[str, ...] = ("images", "jpegimages")
-"""names (any case) of a Pascal VOC folder's image folder: ours and NEU-DET's ``images`` / ``IMAGES``, VOC's ``JPEGImages``"""
+"""names (any case) of a VOC folder's image folder: ours and NEU-DET's ``images`` / ``IMAGES``, VOC's ``JPEGImages``"""
 ANNOTATION_DIR_NAMES: tuple[str, ...] = ("annotations",)
 
 
@@ -186,9 +187,9 @@ def load_voc_folder(src: str | Path, classes: Sequence[str] | None = None) -> tu
     images = _voc_images(img_dir)
     if not images:
         raise InputError(f"{img_dir}: no images")
-    stems = [p.stem for p in images]
-    if len(set(stems)) != len(stems):
-        dup = sorted({s_ for s_ in stems if stems.count(s_) > 1})[0]
+    stems = Counter(p.stem for p in images)
+    if len(stems) != len(images):
+        dup = sorted(s_ for s_, n in stems.items() if n > 1)[0]
         raise InputError(f"{img_dir}: two images named {dup!r} (one annotation each cannot tell them apart)")
     xml_of = {p: ann_dir / f"{p.stem}.xml" for p in images}
     if not all(x.is_file() for x in xml_of.values()):
