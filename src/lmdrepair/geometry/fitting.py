@@ -43,30 +43,25 @@ def local_normals(points: np.ndarray, at: np.ndarray, k: int = 10,
     return normals, ok
 
 
+def _fit_hypersphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Algebraic (Kåsa) least squares: ``|p - c|^2 = r^2`` is linear in ``c`` and ``r^2 - |c|^2``."""
+    pts = np.asarray(points, dtype=float)
+    shift = pts.mean(axis=0)  # conditioning: solve about the centroid
+    p = pts - shift
+    a = np.column_stack([2 * p, np.ones(len(p))])
+    sol, *_ = np.linalg.lstsq(a, (p ** 2).sum(axis=1), rcond=None)
+    centre = sol[:-1]
+    return centre + shift, float(np.sqrt(max(sol[-1] + centre @ centre, 0.0)))
+
+
 def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
     """Algebraic (Kåsa) least-squares circle through ``(N, 2)`` points: centre ``(2,)`` and radius."""
-    xy = np.asarray(xy, dtype=float)
-    shift = xy.mean(axis=0)  # conditioning: solve about the centroid
-    p = xy - shift
-    a = np.column_stack([2 * p, np.ones(len(p))])
-    b = (p ** 2).sum(axis=1)
-    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
-    centre = sol[:2]
-    radius = float(np.sqrt(max(sol[2] + centre @ centre, 0.0)))
-    return centre + shift, radius
+    return _fit_hypersphere(np.asarray(xy, dtype=float).reshape(-1, 2))
 
 
 def fit_sphere(xyz: np.ndarray) -> tuple[np.ndarray, float]:
     """Algebraic least-squares sphere through ``(N, 3)`` points: centre ``(3,)`` and radius."""
-    xyz = np.asarray(xyz, dtype=float)
-    shift = xyz.mean(axis=0)
-    p = xyz - shift
-    a = np.column_stack([2 * p, np.ones(len(p))])
-    b = (p ** 2).sum(axis=1)
-    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
-    centre = sol[:3]
-    radius = float(np.sqrt(max(sol[3] + centre @ centre, 0.0)))
-    return centre + shift, radius
+    return _fit_hypersphere(np.asarray(xyz, dtype=float).reshape(-1, 3))
 
 
 def robust_fit(points: np.ndarray, fit, iterations: int = 4, k_mad: float = 3.0,
