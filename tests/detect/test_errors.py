@@ -75,6 +75,24 @@ def test_predict_cli_writes_json_and_png(tmp_path, data_dir, capsys):
     assert (again / "sample.json").read_bytes() == (out / "sample.json").read_bytes()
 
 
+def test_predict_takes_a_folder_of_images(tmp_path, data_dir, capsys):
+    """A folder was 'no such image file'; now its images are run (not its sub-folders or other files)."""
+    import shutil
+
+    folder = tmp_path / "photos"
+    (folder / "sub").mkdir(parents=True)
+    for name in ("a.png", "b.png", "sub/c.png"):
+        shutil.copy(data_dir / "sample.png", folder / name)
+    (folder / "notes.txt").write_text("not an image")
+    out = tmp_path / "pred"
+    rc, _ = _run(["detect", "predict", str(folder), "--model", str(data_dir / "tiny_seg.onnx"), "--out", str(out),
+                  "--conf", "0.01"], capsys)
+    assert rc == 0
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["a.json", "a.png", "b.json", "b.png"]
+    rc, err = _run(["detect", "predict", str(folder / "sub" / "none"), "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and "no such file or folder" in err and not (tmp_path / "o").exists()
+
+
 def test_a_damaged_png_gives_our_line_not_libpngs(tmp_path, capfd):
     """libpng writes its complaint to file descriptor 2 itself; the command's one line carries it instead."""
     import cv2

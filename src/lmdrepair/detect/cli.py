@@ -151,8 +151,8 @@ def output_stems(images: list[Path]) -> list[str]:
 
 @app.command()
 def predict(
-    images: list[Path] = typer.Argument(..., help="Image file(s) of any size (at most LMDREPAIR_MAX_IMAGE_PIXELS, "
-                                        "default 64 Mpx)."),
+    images: list[Path] = typer.Argument(..., help="Image files and/or folders of them, any size (at most "
+                                        "LMDREPAIR_MAX_IMAGE_PIXELS, default 64 Mpx)."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder: <stem>.json and <stem>.png per image "
                              "(<stem>_<k>.* when two inputs share a stem); all written together or none."),
     model: str = typer.Option("neu-det", help="Shipped model name or .onnx path."),
@@ -171,8 +171,9 @@ def predict(
     from lmdrepair.detect.imageio import check_image_size
     from lmdrepair.detect.tiling import check_tile
     from lmdrepair.detect.val import predict_file
-    from lmdrepair.errors import InputError
     from lmdrepair.io.atomic import atomic_output_dir, check_not_input, check_output_dir, note_input
+    from lmdrepair.io.imagefiles import image_files
+    from lmdrepair.progress import progress_callback
 
     _check_fraction("--conf", conf)
     _check_fraction("--iou", iou, low_open=True)
@@ -180,9 +181,8 @@ def predict(
     if tile:
         check_tile(tile, tile // 4 if overlap is None else overlap)
     # everything is checked before the first image is processed: a bad one writes nothing
+    images = image_files(images)
     for im in images:
-        if not im.is_file():
-            raise InputError(f"{im}: no such image file")
         check_image_size(im)
     note_input(*images)
     names = output_stems(images)
@@ -192,12 +192,13 @@ def predict(
             check_not_input(out / f"{name}{suffix}")
     det = registry.load(model)
     lines = []
-    with atomic_output_dir(out) as stage:
-        for im, name in zip(images, names):
+    with atomic_output_dir(out) as stage, progress_callback("detecting") as advance:
+        for k, (im, name) in enumerate(zip(images, names)):
             doc = predict_file(det, im, stage / f"{name}.json", det.operating_conf if conf is None else conf,
                                det.iou if iou is None else iou, tile, overlap, merge_iou, png)
             lines.append(f"{im}: {len(doc['detections'])} detections in {doc['seconds']:.2f} s -> "
                          f"{out / (name + '.json')}")
+            advance(k + 1, len(images))
     for line in lines:
         typer.echo(line)
 

@@ -45,6 +45,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from lmdrepair.errors import InputError, ParameterError, validated
 from lmdrepair.geometry.frames import is_rigid
 from lmdrepair.io.figures import figure_png
+from lmdrepair.io.imagefiles import image_files
 from lmdrepair.io.safeload import load_yaml_mapping
 
 
@@ -314,7 +315,6 @@ def read_hand_eye(path: str | os.PathLike) -> HandEyeCalibration:
 
 
 # ------------------------------------------------------------------ chessboard detection
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 def parse_pattern(text: str) -> tuple[int, int]:
@@ -329,18 +329,8 @@ def parse_pattern(text: str) -> tuple[int, int]:
 
 
 def list_images(inputs) -> list[Path]:
-    """Image files from files and folders (folders: their image files, sorted by name)."""
-    out: list[Path] = []
-    for p in [Path(x) for x in inputs]:
-        if p.is_dir():
-            out.extend(sorted(q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES))
-        elif p.is_file():
-            out.append(p)
-        else:
-            raise InputError(f"{p}: no such file or folder")
-    if not out:
-        raise InputError(f"{', '.join(str(x) for x in inputs) or 'IMAGES'}: no image files")
-    return out
+    """Image files from files and folders (:func:`lmdrepair.io.imagefiles.image_files`)."""
+    return image_files(inputs)
 
 
 def board_points(pattern: tuple[int, int], square_mm: float) -> np.ndarray:
