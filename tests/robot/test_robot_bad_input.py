@@ -162,7 +162,8 @@ def test_cladding_speed_below_one_step_of_the_unit(capsys, tmp_path, unit, speed
     # the check has no program to write: it runs, and says what `robot program` will refuse
     capsys.readouterr()
     assert main(["robot", "check", str(p), "--out", str(tmp_path / "chk"), "--cell", str(cfg), "--no-figures"]) == 0
-    assert "1 cladding speeds are below" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "1 cladding speeds are below" in err and ("cm/min writes finer" in err) == (unit == "mm/sec")
     check = json.loads((tmp_path / "chk" / "check.json").read_text())
     assert check["speeds_below_program_step"] == 1
     assert check["slowest_program_speed_mm_s"] == pytest.approx(1.0 if unit == "mm/sec" else 1 / 6, abs=1e-4)
