@@ -46,22 +46,29 @@ class Interrupted(BaseException):
         self.signum = signum
 
 
-def validated(model, data: object, source: str, error: type[LmdError] = ParameterError):
+def validated(model, data: object, source: str, error: type[LmdError] = ParameterError,
+              origin: dict[str, str] | None = None):
     """``model.model_validate(data)`` with pydantic's errors turned into one line naming ``source``.
 
     Every failing field is listed as ``a.b: message`` (``; ``-separated); a field the model does
     not know (all models forbid extras) reads ``unknown field (misspelt?)``. Raises ``error``.
+    ``origin`` maps a top-level field to where its value came from (a file, a ``--option``) when
+    that is not ``source``; such a field's message names it instead.
     """
     from pydantic import ValidationError
 
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        parts = []
+        parts, wheres = [], set()
         for err in exc.errors():
             loc = ".".join(str(p) for p in err.get("loc", ()))
             msg = err.get("msg", "invalid").removeprefix("Value error, ")
             if err.get("type") == "extra_forbidden":
                 msg = "unknown field (misspelt?)"
-            parts.append(f"{loc}: {msg}" if loc else msg)   # a check across fields names its fields itself
-        raise error(f"{source}: " + "; ".join(parts)) from None
+            where = (origin or {}).get(str(err.get("loc", ("",))[0])) if loc else None
+            wheres.add(where)
+            parts.append((f"{loc}: {msg}" if loc else msg, where))   # a check across fields names its fields
+        if len(wheres) == 1 and None not in wheres:   # every refused value came from one other place: name it
+            raise error(f"{wheres.pop()}: " + "; ".join(p for p, _ in parts)) from None
+        raise error(f"{source}: " + "; ".join(f"{p} (from {w})" if w else p for p, w in parts)) from None

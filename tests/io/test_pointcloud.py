@@ -143,3 +143,10 @@ def test_npy_of_points_as_columns_is_refused(tmp_path, rows):
         read_point_cloud(f)
     np.save(f, np.column_stack([PTS, np.ones(len(PTS))]))  # (N, 4): extra columns are still fine
     assert np.array_equal(read_point_cloud(f), PTS)
+
+
+def test_a_folder_is_named_as_one(tmp_path):
+    (tmp_path / "scans").mkdir()
+    write_point_cloud(tmp_path / "scans" / "region_0.pcd", PTS)
+    with pytest.raises(InputError, match=r"scans: a folder, not a point cloud file \(it holds region_0.pcd\)"):
+        read_point_cloud(tmp_path / "scans")

@@ -123,6 +123,18 @@ def test_contradictory_parameters(capsys, tmp_path, args, needle):
     _assert_fails(capsys, tmp_path, f, needle, *args)
 
 
+def test_a_refused_value_names_the_option_or_file_that_set_it(capsys, tmp_path):
+    """`--preset band --clad-width-mm 0` was blamed on the preset's file."""
+    f = tmp_path / "cav.ply"
+    write_point_cloud(f, _cylinder(depth=2.0))
+    _assert_fails(capsys, tmp_path, f, "error: --clad-width-mm: clad_width_mm: Input should be greater than 0",
+                  "--preset", "band", "--clad-width-mm", "0")
+    cfg = tmp_path / "repair.yaml"
+    cfg.write_text("clad_width_mm: -1\n")
+    _assert_fails(capsys, tmp_path, f, f"(from {cfg}); tilt_limit_deg: Input should be less than 90 "
+                  "(from --tilt-limit-deg)", "--preset", "band", "--config", str(cfg), "--tilt-limit-deg", "95")
+
+
 def test_missing_file_and_bad_config(capsys, tmp_path):
     _assert_fails(capsys, tmp_path, tmp_path / "nope.pcd", "no such file")
     f = tmp_path / "cav.ply"
@@ -148,3 +160,12 @@ def test_failed_run_keeps_previous_output(capsys, tmp_path):
     code, _ = _run(capsys, f, out, "--clad-width-mm", "0")
     assert code == 2
     assert (out / "toolpaths.csv").read_bytes() == before
+
+
+def test_an_output_that_cannot_be_written_names_the_output(capsys, tmp_path):
+    """`--out /proc/x` was reported as `/proc/.x.lock: No such file or directory` (our lock file)."""
+    f = tmp_path / "cav.ply"
+    write_point_cloud(f, _cylinder(depth=2.0))
+    code, err = _run(capsys, f, "/proc/lmdrepair-no-such-output")
+    assert code == 2 and err == ("error: /proc/lmdrepair-no-such-output: cannot write an output here "
+                                 "(No such file or directory)"), err

@@ -183,8 +183,13 @@ def _lock(target: Path) -> None:
         if parent.exists():
             break
         missing.append(parent)
-    target.parent.mkdir(parents=True, exist_ok=True)
     lock_path = target.parent / f".{target.name}.lock"
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+    except OSError as exc:  # a read-only place, /proc, no permission: say it of the output, not of our lock file
+        raise OutputError(f"{target}: cannot write an output here ({exc.strerror or exc})") from None
+    os.close(fd)
     for _ in range(20):
         fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
         try:

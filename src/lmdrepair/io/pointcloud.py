@@ -42,6 +42,10 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
         InputError: missing, empty, unknown-format or garbled file.
     """
     path = Path(path)
+    if path.is_dir():
+        clouds = sorted(p.name for p in path.iterdir() if p.suffix.lower() in POINT_CLOUD_SUFFIXES)
+        hint = f" (it holds {', '.join(clouds[:3])}{' ...' if len(clouds) > 3 else ''})" if clouds else ""
+        raise InputError(f"{path}: a folder, not a point cloud file{hint}")
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     note_input(path)

@@ -116,11 +116,12 @@ class RepairConfig(BaseModel):
         return self
 
 
-def make_config(values: dict, source: str = "parameters") -> RepairConfig:
-    """Validate a dict of parameters; errors become a one-line ParameterError."""
+def make_config(values: dict, source: str = "parameters", origin: dict[str, str] | None = None) -> RepairConfig:
+    """Validate a dict of parameters; errors become a one-line ParameterError (``origin``: see
+    :func:`lmdrepair.errors.validated`)."""
     if not isinstance(values, dict):
         raise ParameterError(f"{source}: expected a mapping of parameters")
-    return validated(RepairConfig, values, source)
+    return validated(RepairConfig, values, source, origin=origin)
 
 
 def read_config_values(path: str | os.PathLike) -> dict:
@@ -134,15 +135,24 @@ def read_config_values(path: str | os.PathLike) -> dict:
 
 
 def load_config(*paths: str | os.PathLike | None, overrides: dict | None = None) -> RepairConfig:
-    """Defaults, then each YAML file in turn, then non-None ``overrides`` (CLI options)."""
+    """Defaults, then each YAML file in turn, then non-None ``overrides`` (CLI options).
+
+    A value refused names where it came from: the file, or the ``--option`` that set it last.
+    """
     values: dict = {}
-    sources = []
+    sources, origin = [], {}
     for path in paths:
         if path is not None:
-            values.update(read_config_values(path))
+            got = read_config_values(path)
+            values.update(got)
+            origin.update({k: str(path) for k in got})
             sources.append(str(path))
-    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    return make_config(values, " + ".join(sources) or "parameters")
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    values.update(given)
+    origin.update({k: "--" + k.replace("_", "-") for k in given})
+    if len(sources) < 2 and not given:
+        origin = {}  # one file (or none): the source already says where
+    return make_config(values, " + ".join(sources) or "parameters", origin)
 
 
 def config_to_dict(config: RepairConfig) -> dict:
