@@ -122,6 +122,11 @@ def test_wrong_cloud_is_refused(bend, tmp_path, capsys):
                  str(tmp_path / "o")]) == 2
     assert "scanned surface" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+    ring = tmp_path / "ring.pcd"  # a bigger part: its damage bottom lies above this plan's target
+    assert main(["sample-cloud", "ring", "-o", str(ring)]) == 0
+    assert main(["sim", "clad", str(d / "plan" / "toolpaths.csv"), "--cloud", str(ring), "--out",
+                 str(tmp_path / "o")]) == 2
+    assert "the scan's damage bottom, 324.4 mm, lies above the plan's build target 100.0 mm" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("column, value, needle", [("z_mm", "9e5", "lies off the scanned surface"),

@@ -203,9 +203,12 @@ def _check_on_grid(hf: HeightField, uvh: np.ndarray, margin_mm: float, top_h: fl
     bad_h = ~((uvh[:, 2] >= h_lo) & (uvh[:, 2] <= h_hi))
     if bad_h.any():
         i = int(np.flatnonzero(bad_h)[0])
-        raise InputError(f"toolpaths: row {i + 2}: processing point at height {uvh[i, 2]:.1f} mm, outside the scan's "
-                         f"{h_lo + margin_mm:.1f}..{top_h:.1f} mm (damage bottom .. build target): is the cloud the "
-                         "one the plan was made from?")
+        bottom = h_lo + margin_mm
+        where = (f"outside the scan's {bottom:.1f}..{top_h:.1f} mm (damage bottom .. build target)"
+                 if bottom <= top_h else
+                 f"and the scan's damage bottom, {bottom:.1f} mm, lies above the plan's build target {top_h:.1f} mm")
+        raise InputError(f"toolpaths: row {i + 2}: processing point at height {uvh[i, 2]:.1f} mm, {where}: "
+                         "is the cloud the one the plan was made from?")
     uv = uvh[:, :2]
     lo = hf.origin_uv - margin_mm
     hi = hf.origin_uv + np.array(hf.h.shape[::-1]) * hf.res_mm + margin_mm
