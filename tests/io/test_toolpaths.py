@@ -35,6 +35,25 @@ def test_rejects_bad_files(tmp_path, rows, head, needle):
         read_toolpaths_csv(_write(tmp_path, rows, head))
 
 
+def test_columns_are_found_by_name_in_any_order(tmp_path):
+    """A table re-ordered (or re-cased) in a spreadsheet was 'expected columns ...'."""
+    import dataclasses
+
+    import numpy as np
+
+    ref = read_toolpaths_csv(_write(tmp_path, [(1, 1), (1, 2), (1, 0)]))
+    lines = (tmp_path / "toolpaths.csv").read_text().splitlines()
+    order = list(range(len(TOOLPATH_COLUMNS)))[::-1]
+    f = tmp_path / "reordered.csv"
+    f.write_text("\n".join(",".join(ln.split(",")[i] for i in order) for ln in lines).upper().replace("\n", "\r\n"))
+    got = read_toolpaths_csv(f)
+    for field in dataclasses.fields(ref):
+        assert np.array_equal(getattr(got, field.name), getattr(ref, field.name)), field.name
+    f.write_text(HEAD.rstrip("\n") + ",x_mm\n" + ROW.format(layer=1, code=1).rstrip("\n") + ",5\n")
+    with pytest.raises(InputError, match="column x_mm appears twice"):
+        read_toolpaths_csv(f)
+
+
 def test_optional_j2_column_and_extra_columns(tmp_path):
     f = tmp_path / "toolpaths.csv"
     f.write_text(HEAD.rstrip("\n") + ",j2_deg,note\n" + "1,1,0.1,1,2,3,90,0,0,0,8,0,0,1,12.5,7\n"

@@ -80,11 +80,17 @@ def read_toolpaths_csv(path: str | os.PathLike) -> ToolpathTable:
     except UnicodeDecodeError as exc:   # named here: the CLI's catch-all cannot say which file
         raise InputError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     head_line, _, body = text.partition("\n")
-    header = head_line.strip().split(",")
-    if tuple(header[:len(TOOLPATH_COLUMNS)]) != TOOLPATH_COLUMNS:
-        raise InputError(f"{path}: expected columns {','.join(TOOLPATH_COLUMNS)}")
-    extra = [c for c in OPTIONAL_COLUMNS if c in header[len(TOOLPATH_COLUMNS):]]
-    cols = list(range(len(TOOLPATH_COLUMNS))) + [header.index(c) for c in extra]
+    # columns are found by name, so a table re-ordered in a spreadsheet reads the same
+    header = [h.strip().strip('"').lower() for h in head_line.strip().split(",")]
+    missing = [c for c in TOOLPATH_COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"{path}: expected columns {','.join(TOOLPATH_COLUMNS)} (in any order; "
+                         f"no {missing[0]})")
+    twice = [c for c in WRITTEN_COLUMNS if header.count(c) > 1]
+    if twice:
+        raise InputError(f"{path}: column {twice[0]} appears twice")
+    extra = [c for c in OPTIONAL_COLUMNS if c in header]
+    cols = [header.index(c) for c in TOOLPATH_COLUMNS + tuple(extra)]
     if not body.strip():
         raise InputError(f"{path}: holds no processing points")
     try:
