@@ -39,9 +39,11 @@ def main(argv: list[str] | None = None) -> int:
     * Reading a file that is not UTF-8 text, nested too deeply to parse, or an OS error on a
       file -> one ``error:`` line, exit 2 (never a traceback for input the user controls).
     """
+    from lmdrepair.errors import Interrupted
     from lmdrepair.io.atomic import release_locks, run_scope
     from lmdrepair.io.signals import install_handlers
 
+    Interrupted.received.clear()  # this command's signals only (the tests call main() again and again)
     install_handlers()
     try:
         with run_scope():  # one command = one set of inputs that no output may overwrite
@@ -55,6 +57,7 @@ def _run(argv: list[str] | None) -> int:
 
     try:
         rc = app(args=argv, standalone_mode=False)
+        Interrupted.raise_if_received()  # one Python swallowed (a weakref callback, a __del__)
     except LmdError as exc:
         typer.echo(f"error: {exc}", err=True)
         return 2

@@ -41,9 +41,26 @@ class Interrupted(BaseException):
     ``with``/``finally`` cleanup still runs; the CLI exits 128 + ``signum``.
     """
 
+    received: list[int] = []
+    """every signal a handler turned into this exception, in order: Python drops an exception raised
+    while it runs a weakref callback or ``__del__`` (an import-lock callback, for one) with only an
+    "Exception ignored" line, so the entry point and the output commit look here as well"""
+
     def __init__(self, signum: int) -> None:
         super().__init__(signum)
         self.signum = signum
+
+    @classmethod
+    def note(cls, signum: int) -> "Interrupted":
+        """Record ``signum`` and return the exception to raise for it (signal handlers)."""
+        cls.received.append(int(signum))
+        return cls(signum)
+
+    @classmethod
+    def raise_if_received(cls) -> None:
+        """Raise for the first recorded signal, if any (one that was raised and swallowed)."""
+        if cls.received:
+            raise cls(cls.received[0])
 
 
 def validated(model, data: object, source: str, error: type[LmdError] = ParameterError,

@@ -120,3 +120,38 @@ def test_signal_while_the_cli_is_still_loading(tmp_path, sig, code):
     assert proc.returncode == code, err
     assert "Traceback" not in err and err.strip().splitlines()[-1] == "interrupted"
     assert not (tmp_path / "r.pcd").exists()
+
+
+def test_a_signal_python_swallowed_still_stops_the_commit(tmp_path):
+    """A handler's exception raised inside a weakref callback (an import-lock one, during the CLI's
+    imports) is only printed by Python as "Exception ignored"; the run went on and exited 0. The
+    signal is recorded, the output commit refuses to happen, and the report is not printed."""
+    from lmdrepair.entry import _quiet_unraisable
+    from lmdrepair.errors import Interrupted
+    from lmdrepair.io.atomic import atomic_output_dir
+
+    out = tmp_path / "out"
+    with atomic_output_dir(out) as stage:
+        (stage / "a.txt").write_text("previous")
+    Interrupted.received.clear()
+    try:
+        Interrupted.note(signal.SIGTERM)   # what a handler does before raising
+        with pytest.raises(Interrupted):
+            with atomic_output_dir(out) as stage:
+                (stage / "a.txt").write_text("new")
+        assert (out / "a.txt").read_text() == "previous" and leftovers(tmp_path) == []
+    finally:
+        Interrupted.received.clear()
+
+    class Unraisable:
+        exc_value = Interrupted(signal.SIGTERM)
+    _quiet_unraisable(Unraisable())   # says nothing: the entry point reports it as `interrupted`
+    seen = []
+    saved = sys.__unraisablehook__
+    sys.__unraisablehook__ = seen.append
+    try:
+        other = type("U", (), {"exc_value": ValueError("x")})()
+        _quiet_unraisable(other)
+    finally:
+        sys.__unraisablehook__ = saved
+    assert seen == [other]   # anything else is reported as Python would

@@ -49,7 +49,7 @@ import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
-from lmdrepair.errors import OutputError
+from lmdrepair.errors import Interrupted, OutputError
 from lmdrepair.io.signals import deferred
 
 MANIFEST = ".lmdrepair-outputs.json"
@@ -284,6 +284,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     check_output_file(path)
     tmp = _write_temp(path, data)
     try:
+        Interrupted.raise_if_received()
         with deferred():
             os.replace(tmp, path)
     except BaseException:
@@ -318,6 +319,7 @@ def atomic_write_files(files: Mapping[str | os.PathLike, bytes | str]) -> list[P
     try:
         for p, data in zip(paths, files.values()):
             temps.append(_write_temp(p, data.encode("utf-8") if isinstance(data, str) else data))
+        Interrupted.raise_if_received()
         with deferred():
             for tmp, p in zip(temps, paths):
                 os.replace(tmp, p)
@@ -437,6 +439,7 @@ def _commit(stage: Path, target: Path) -> None:
             os.chmod(stage, stat.S_IMODE(os.stat(target).st_mode))
     (stage / MANIFEST).write_text(json.dumps({"written_by": "lmdrepair", "files": new_files}, indent=0) + "\n",
                                   encoding="utf-8")
+    Interrupted.raise_if_received()  # a signal Python swallowed on the way: an interrupted run commits nothing
     with deferred():
         if not exists:
             os.rename(stage, target)

@@ -28,7 +28,7 @@ def _handler(signum, frame) -> None:  # noqa: ARG001 - signal handler signature
     if _depth > 0:
         _pending.append(signum)
         return
-    raise Interrupted(signum)
+    raise Interrupted.note(signum)
 
 
 def install_handlers() -> None:
