@@ -138,7 +138,11 @@ def test_make_demo_full_size(tmp_path):
     assert acc["truth_found"] == acc["truth_defects"] == 4
     assert _j(out / "robot_check" / "summary.json")["unreachable"] == 0
     ls = "".join(p.read_text() for p in (out / "robot_program").rglob("*.LS"))
-    assert "DO[51]=ON" in ls and "DO[50]" not in ls
+    # the powder output the run's resolved cell names is the one switched (the case sets none: the default)
+    import yaml
+
+    powder = yaml.safe_load((out / "robot_program" / "robot_cell.yaml").read_text())["io"]["powder_do"]
+    assert f"DO[{powder}]=ON" in ls and f"DO[{powder}]=OFF" in ls
     assert (out / "report.html").is_file()
 
 
