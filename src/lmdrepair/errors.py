@@ -83,7 +83,8 @@ def validated(model, data: object, source: str, error: type[LmdError] = Paramete
             msg = err.get("msg", "invalid").removeprefix("Value error, ")
             if err.get("type") == "extra_forbidden":
                 msg = "unknown field (misspelt?)"
-            where = (origin or {}).get(str(err.get("loc", ("",))[0])) if loc else None
+            where = origin.get(str(err["loc"][0])) if origin and loc else None
+            where = None if where == source else where
             wheres.add(where)
             parts.append((f"{loc}: {msg}" if loc else msg, where))   # a check across fields names its fields
         if len(wheres) == 1 and None not in wheres:   # every refused value came from one other place: name it

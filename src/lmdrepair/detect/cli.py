@@ -44,12 +44,14 @@ def dataset(
     fr = _fractions(split)
     names = [c.strip() for c in classes.split(",")] if classes else None
     check_output_dir(out)  # a file, an input or a busy folder fails before the conversion
-    if (src / "masks").is_dir() and ds.voc_layout(src) is None:
+    voc = ds.voc_layout(src) is not None
+    if (src / "masks").is_dir() and not voc:
         summary = ds.convert_masks(src, out, fr, seed, names or ("damage",), tile, overlap, empty_fraction)
-    elif ds.voc_layout(src) is not None or (src / "images").is_dir():
+    elif voc or (src / "images").is_dir():
         summary = ds.convert_voc(src, out, fr, seed, names)
     else:
-        raise InputError(f"{src}: neither NEU-DET layout (images/ + annotations/) nor mask layout (images/ + masks/)")
+        raise InputError(f"{src}: neither NEU-DET layout (images/ + annotations/, IMAGES/ + ANNOTATIONS/ or "
+                         f"JPEGImages/ + Annotations/) nor mask layout (images/ + masks/)")
     typer.echo(f"{out}: {summary['task']} dataset, {len(summary['classes'])} classes, " +
                ", ".join(f"{k} {v}" for k, v in summary["counts"].items()))
 

@@ -33,10 +33,10 @@ import yaml
 
 from lmdrepair.errors import InputError, ParameterError
 from lmdrepair.io.atomic import atomic_output_dir
+from lmdrepair.io.imagefiles import IMAGE_SUFFIXES
 from lmdrepair.io.safeload import load_json_mapping
 
 NEU_CLASSES: tuple[str, ...] = ("crazing", "inclusion", "patches", "pitted_surface", "rolled-in_scale", "scratches")
-IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 
 

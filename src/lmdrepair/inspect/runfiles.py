@@ -53,6 +53,7 @@ from lmdrepair.errors import InputError, validated
 from lmdrepair.geometry.frames import is_rigid
 from lmdrepair.inspect.calibration import (CameraCalibration, HandEyeCalibration, _CameraFile, _HandEyeFile,
                                            hand_eye_from_dict)
+from lmdrepair.io.imagefiles import IMAGE_SUFFIXES
 from lmdrepair.io.limits import MAX_AXIS_DEG, check_pose_rows, max_coord_mm
 from lmdrepair.io.native import captured, quiet_call, reason, split_decoder_lines
 from lmdrepair.io.safeload import load_yaml_mapping
@@ -65,7 +66,6 @@ ANGLES_HEADER = ["cycle", "frame", "t_s", "positioner_deg"]
 POSE_COLUMNS = ["x_mm", "y_mm", "z_mm", "w_deg", "p_deg", "r_deg"]
 TCP_HEADER = ["cycle", "frame", "t_s"] + POSE_COLUMNS
 TOF_HEADER = ["t_s", "segment"] + POSE_COLUMNS + ["positioner_deg", "distance_mm", "valid"]
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 # ------------------------------------------------------------------ run.yaml

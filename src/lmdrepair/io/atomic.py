@@ -184,14 +184,12 @@ def _lock(target: Path) -> None:
             break
         missing.append(parent)
     lock_path = target.parent / f".{target.name}.lock"
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
-    except OSError as exc:  # a read-only place, /proc, no permission: say it of the output, not of our lock file
-        raise OutputError(f"{target}: cannot write an output here ({exc.strerror or exc})") from None
-    os.close(fd)
     for _ in range(20):
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        except OSError as exc:  # read-only, /proc, no permission: say it of the output, not of our lock file
+            raise OutputError(f"{target}: cannot write an output here ({exc.strerror or exc})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:

@@ -150,8 +150,6 @@ def load_config(*paths: str | os.PathLike | None, overrides: dict | None = None)
     given = {k: v for k, v in (overrides or {}).items() if v is not None}
     values.update(given)
     origin.update({k: "--" + k.replace("_", "-") for k in given})
-    if len(sources) < 2 and not given:
-        origin = {}  # one file (or none): the source already says where
     return make_config(values, " + ".join(sources) or "parameters", origin)
 
 

@@ -134,7 +134,7 @@ def damage_extent(uvh: np.ndarray, smooth_h_mm: np.ndarray, h_nominal_mm: float,
     depth = h_nominal_mm - smooth_h_mm
     if not hit.any():
         raise NoDamageError(f"no damage deeper than min_damage_depth_mm = {min_damage_depth_mm:g} mm below "
-                         f"the target")
+                            f"the target")
     uv = uvh[hit, :2]
     system = unwrapping.system
     s, R = float(unwrapping.side), unwrapping.r_ref_mm

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmdrepair.geometry.coords import ProcessingSystem
+from lmdrepair.geometry.coords import TWO_PI, ProcessingSystem, largest_gap_seam
 from lmdrepair.geometry.fitting import fit_circle, fit_sphere, local_normals, robust_fit
 
 MAX_TWIST_DEG = 15.0
@@ -87,12 +87,6 @@ class FrameCheck:
         return float(np.degrees(np.arccos(np.clip(abs(self.axis_direction[2]), 0, 1))))
 
 
-def _coverage_deg(theta: np.ndarray) -> float:
-    t = np.sort(np.mod(theta, 2 * np.pi))
-    gaps = np.diff(np.concatenate([t, t[:1] + 2 * np.pi]))
-    return float(np.degrees(2 * np.pi - gaps.max()))
-
-
 def _sector_tops(pts: np.ndarray, radial: np.ndarray, cells: np.ndarray, side: int) -> np.ndarray:
     """The point of largest ``side * radial`` in each occupied cell (the sound surface)."""
     order = np.lexsort((-side * radial, cells))
@@ -134,7 +128,7 @@ def measure_part_frame(xyz: np.ndarray, system: ProcessingSystem, side: int = 1)
         off = np.sqrt(np.clip(1 - cos ** 2, 0, 1))
     twist = float(np.degrees(np.arcsin(np.clip(np.median(off[ok]), 0, 1)))) if ok.sum() >= MIN_NORMALS else None
     theta = np.arctan2(pts[:, 1], pts[:, 0])
-    coverage = _coverage_deg(theta)
+    coverage = float(np.degrees(TWO_PI - largest_gap_seam(theta)[1]))
     centre = radius = None
     if coverage >= MIN_COVERAGE_DEG:
         sector = np.floor(np.mod(np.degrees(theta), 360.0) / SECTOR_DEG).astype(np.int64)

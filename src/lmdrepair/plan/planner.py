@@ -228,7 +228,7 @@ def repair_region(mesh_v: np.ndarray, mesh_f: np.ndarray, smooth_h: np.ndarray, 
     damaged = damaged_vertices(smooth_h, h_nominal, cfg.min_damage_depth_mm)
     if not damaged.any():
         raise NoDamageError(f"no damage deeper than min_damage_depth_mm = {cfg.min_damage_depth_mm:g} mm below "
-                         f"the target")
+                            f"the target")
     corner = damaged[mesh_f].any(axis=1)
     margin = blend_margin_mm(cfg)
     if margin <= 0 or corner.all():
@@ -290,8 +290,8 @@ def plan_repair(points: np.ndarray, config: RepairConfig, progress: Progress | N
     edge = h_target - h_min
     if edge - cfg.machining_allowance_mm < cfg.min_build_height_mm:
         raise NoDamageError(f"no damage below the build target: the cloud lies within "
-                         f"{max(edge - cfg.machining_allowance_mm, 0):.3g} mm of {target:g} mm "
-                         f"(min_build_height_mm = {cfg.min_build_height_mm:g})")
+                            f"{max(edge - cfg.machining_allowance_mm, 0):.3g} mm of {target:g} mm "
+                            f"(min_build_height_mm = {cfg.min_build_height_mm:g})")
     report("meshing", 0.05)
     mesh_v, mesh_f, limit, full, values = _mesh(uvh, cfg, unwrapping, clean.median_spacing_mm,
                                                 np.column_stack([smooth.height_mm, np.arange(len(uvh))]))

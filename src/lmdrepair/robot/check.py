@@ -434,6 +434,7 @@ def _summary(plan: Plan, cell: Cell, js: JointSolution, trs: list[TransitionMoti
                                   "max": round(float(sp.max()), 3)},
         "speeds_below_program_step": int(len(below_slowest_speed(sp, cell.program.process_speed_unit))),
         "slowest_program_speed_mm_s": round(SPEED_UNIT_MM_S[cell.program.process_speed_unit], 4),
+        "process_speed_unit": cell.program.process_speed_unit,
         "process_segments_axis_limited": axis_limited[0],
         "process_speed_shortfall_max_pct": round(100.0 * axis_limited[1], 2),
         "transition_speed_mm_s": m.transition_speed_mm_s,

@@ -97,7 +97,7 @@ def _print_summary(s: dict, out: Path) -> None:
     typer.echo(f"  cycle time {_fmt_time(s['cycle_time_s'])} (processing {_fmt_time(s['processing_time_s'])}, "
                f"transitions {_fmt_time(s['transition_time_s'])}), travel {s['travel_length_m']} m")
     if s.get("speeds_below_program_step"):
-        finer = " (cm/min writes finer steps)" if s["slowest_program_speed_mm_s"] >= 1 else ""
+        finer = " (cm/min writes finer steps)" if s["process_speed_unit"] == "mm/sec" else ""
         typer.echo(f"  {s['speeds_below_program_step']} cladding speeds are below "
                    f"{s['slowest_program_speed_mm_s']:g} mm/s, the slowest a program writes in whole "
                    f"process_speed_unit: `robot program` refuses them{finer}", err=True)

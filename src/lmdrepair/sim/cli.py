@@ -8,10 +8,11 @@ from typing import Optional
 
 import typer
 
+from lmdrepair.io.imagefiles import IMAGE_SUFFIXES
+
 app = typer.Typer(help="Virtual repair cell: synthetic parts, camera renders, ToF scans.", no_args_is_help=True)
 
 PART_HELP = "part: a preset (case1, case2, small), a part YAML, or a make-part folder"
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 def _finite(name: str, value: float | None, positive: bool = False) -> None:
