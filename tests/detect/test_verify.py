@@ -36,12 +36,34 @@ def test_inputs_of_boxes_at_and_past_the_edge_and_degenerate_ones_are_finite():
     assert crops[0].std() > 0  # mirrored surroundings, not a blank pad
 
 
+def test_inputs_of_a_full_turn_map_wrap_round_the_seam():
+    """With ``turn_width`` a box at the 0° edge sees the 360° edge beside it (not its mirror), and a band
+    round the turn counts as full against one turn, not the seam-padded working width."""
+    img = np.full((60, 120, 3), 100, np.uint8)
+    img[:, 80:100] = 250  # the copied seam columns (turn 0..80 px, 80..120 repeats 0..40)
+    img[:, 70:80] = 10  # dark just before 360°
+    box = np.array([[0, 20, 20, 40]], float)  # at 0°, 6 px of context on each side
+    wrapped, _ = verifier_inputs(img[:, :80], box, 3.0, turn_width=80)
+    mirrored, _ = verifier_inputs(img[:, :80], box, 3.0)
+    assert wrapped[0, CROP_PX // 2, 0, 0] == 10  # the left context is the dark end of the turn
+    assert mirrored[0, CROP_PX // 2, 0, 0] == 100
+    # in the padded working image the same columns are found modulo the turn
+    again, _ = verifier_inputs(img, box, 3.0, turn_width=80)
+    np.testing.assert_array_equal(again, wrapped)
+    band = np.array([[0, 10, 80, 30]], float)
+    assert verifier_inputs(img, band, 3.0, turn_width=80)[1][0, 3] == 1.0
+    assert verifier_inputs(img, band, 3.0)[1][0, 3] == 0.0  # 80 of 120 padded px: the old measure
+    with pytest.raises(ValueError, match="turn_width"):
+        verifier_inputs(img, band, 3.0, turn_width=200)
+
+
 def test_a_bad_verifier_entry_names_the_card(tmp_path):
     if not WEAR.is_file():
         pytest.skip("wear.onnx not shipped")
     shutil.copy(WEAR, tmp_path / "m.onnx")
     card = json.loads(WEAR.with_suffix(".json").read_text())
-    for bad in ({"model": "v.onnx"}, {"model": "v.onnx", "min_prob": 1.5}, {"model": 3, "min_prob": 0.5}, "v.onnx"):
+    for bad in ({"model": "v.onnx"}, {"model": "v.onnx", "min_prob": 1.5}, {"model": 3, "min_prob": 0.5}, "v.onnx",
+                {"model": "v.onnx", "min_prob": 0.5, "seam_wrap": "yes"}, {"model": "v.onnx", "min_prob": 0.5, "x": 1}):
         card["verifier"] = bad
         (tmp_path / "m.json").write_text(json.dumps(card))
         with pytest.raises(InputError, match="m.json: verifier must be"):
@@ -129,3 +151,25 @@ def test_the_split_prediction_keeps_apart_what_the_verifier_dropped(tmp_path):
 
 def test_the_verifier_file_is_part_of_its_card_not_a_model_of_its_own():
     assert "wear" in registry.available() and not any(n.endswith("-verify") for n in registry.available())
+
+
+@pytest.mark.skipif(not VERIFIER.is_file(), reason="wear-verify.onnx not shipped")
+def test_a_seam_wrap_verifier_is_given_the_turn_only_on_full_turn_maps():
+    """The pass of a full-turn map knows one turn's width (the working image carries seam columns past it);
+    a seam_wrap verifier crops with it, one trained without it never sees it."""
+    from lmdrepair.detect.tiling import map_tile_detections, verify_pass
+
+    det = registry.load("wear", threads=1)
+    rng = np.random.default_rng(2)
+    img = rng.integers(90, 160, (150, 600, 3), dtype=np.uint8)
+    full = map_tile_detections(det, img, 3.0, conf=0.5, full_turn=True)
+    part = map_tile_detections(det, img, 3.0, conf=0.5, full_turn=False)
+    assert full.image.shape[1] > full.width == 600 and verify_pass(det, full).turn_width == 600
+    assert verify_pass(det, part).turn_width is None
+    boxes = np.array([[0, 40, 30, 70], [560, 40, 600, 70]], float)
+    wrap = BoxVerifier(VERIFIER, 0.5, threads=1, seam_wrap=True)
+    plain = BoxVerifier(VERIFIER, 0.5, threads=1)
+    c_wrap = wrap.crop_probabilities(*verifier_inputs(full.image, boxes, 3.0, 600))
+    np.testing.assert_array_equal(wrap.probabilities(full.image, boxes, 3.0, 600), c_wrap)
+    np.testing.assert_array_equal(plain.probabilities(full.image, boxes, 3.0, 600),
+                                  plain.crop_probabilities(*verifier_inputs(full.image, boxes, 3.0)))

@@ -131,7 +131,7 @@ def main() -> None:
             loss.backward()
             opt.step()
             sched.step()
-            tot += float(loss) * len(idx)
+            tot += float(loss.detach()) * len(idx)
         p = predict(vc[vdet], vf[vdet])
         yy = vy[vdet]
         row = {"epoch": ep + 1, "loss": round(tot / len(y), 4), "val_auc": round(auc(yy, p), 4),

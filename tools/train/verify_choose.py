@@ -10,8 +10,8 @@ an approximation of merging after thresholding, confirmed afterwards with ``lmdr
 val`` on the same maps. Rule, fixed before any test set was run: among pairs with <= 0.1
 false positives per sound map (the issue's floor) and recall >= 0.95, the best F1; where none
 reaches 0.95, the highest recall among those <= 0.1 (ties: best F1); where no pair holds 0.1,
-the lowest sound false-positive rate among pairs within 0.005 of the best recall. Prints the table of the best pairs per min_prob and one JSON
-line with the pick.
+the lowest sound false-positive rate among pairs within 0.005 of the best recall. Prints the table of the best pairs per min_prob
+(``--all``: every pair) and one JSON line with the pick.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ def main() -> None:
                     "damaged/clean set (sets not listed are sound)")
     ap.add_argument("--max-fp", type=float, default=0.1)
     ap.add_argument("--min-recall", type=float, default=0.95)
+    ap.add_argument("--all", action="store_true", help="print every (min_prob, conf) pair, not only the best per min_prob")
     a = ap.parse_args()
 
     from lmdrepair.detect.verify import BoxVerifier
@@ -85,9 +86,10 @@ def main() -> None:
     print("| min_prob | conf | recall % | precision % | F1 % | sound FP/map |")
     print("|---:|---:|---:|---:|---:|---:|")
     for v in sorted({r["min_prob"] for r in rows}):
-        best = max([r for r in rows if r["min_prob"] == v], key=lambda r: (r["f1"], r["conf"]))
-        print(f"| {v:.2f} | {best['conf']:.2f} | {100 * best['recall']:.1f} | {100 * best['precision']:.1f} | "
-              f"{100 * best['f1']:.1f} | {best['sound_fp_per_map']:.3f} |")
+        at = [r for r in rows if r["min_prob"] == v]
+        for r in at if a.all else [max(at, key=lambda r: (r["f1"], r["conf"]))]:
+            print(f"| {v:.2f} | {r['conf']:.2f} | {100 * r['recall']:.1f} | {100 * r['precision']:.1f} | "
+                  f"{100 * r['f1']:.1f} | {r['sound_fp_per_map']:.3f} |")
     print(json.dumps({"pick": pick, "sets": {s: kind[s][0] for s in sets}, "sound_maps": n_sound,
                       "instances": n_gt}))
 

@@ -1,6 +1,7 @@
 """Training and validation crops for the wear verifier: the detector's own boxes on labelled maps.
 
     .venv/bin/python tools/train/verify_harvest.py OUT.npz MAPSET [MAPSET ...] [--model wear] [--gt-jitter 2]
+        [--seam-wrap]
 
 Each MAPSET is a mask-layout folder (``lmdrepair sim map-set``). Every map is run as
 ``localize`` runs it (:func:`lmdrepair.detect.tiling.map_tile_detections`, merged with the
@@ -9,7 +10,9 @@ merged boxes depend on the threshold). Each box, in the working image at the mod
 scale, is labelled 1 when it matches a true instance at box IoU >= 0.5 (it would count
 as found), 0 when it overlaps no instance (IoU < 0.1 and under 30 % of its own area
 inside one), else -1 (ignored in training). ``--gt-jitter K`` adds K crops per true
-instance with its box jittered by up to 10 % of its size (label 1, source 1).
+instance with its box jittered by up to 10 % of its size (label 1, source 1). ``--seam-wrap``:
+crops of full-turn maps wrap round the seam (the card key ``verifier.seam_wrap`` of the
+model trained on them; :func:`lmdrepair.detect.verify.verifier_inputs`).
 
 Writes one npz: ``crops`` (N, 64, 64, 3) uint8, ``features`` (N, 4) float32, ``label``,
 ``score`` (detector), ``iou`` (best with a true box), ``source`` (0 detector, 1 jittered
@@ -32,6 +35,7 @@ def main() -> None:
     ap.add_argument("--conf", type=float, nargs="+", default=[0.1, 0.25])
     ap.add_argument("--gt-jitter", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seam-wrap", action="store_true")
     a = ap.parse_args()
 
     from lmdrepair.detect import registry
@@ -56,6 +60,7 @@ def main() -> None:
             sx, sy = raw.scale_xy
             gt = truth.boxes * [sx, sy, sx, sy]
             refiner = BoxRefiner(det, raw.image)
+            turn = raw.width if a.seam_wrap and raw.pad else None
             seen: set[bytes] = set()
             m = len(maps)
             maps.append(str(p))
@@ -77,7 +82,7 @@ def main() -> None:
                 else:
                     inside = np.zeros(len(boxes))
                 label = np.where(iou >= 0.5, 1, np.where((iou < 0.1) & (inside < 0.3), 0, -1))
-                crops, feats = verifier_inputs(raw.image, boxes, det.px_per_mm)
+                crops, feats = verifier_inputs(raw.image, boxes, det.px_per_mm, turn)
                 for k, v in (("crops", crops), ("features", feats), ("label", label), ("score", scores),
                              ("iou", iou), ("source", np.zeros(len(boxes))), ("map", np.full(len(boxes), m)),
                              ("conf", np.full(len(boxes), t))):
@@ -86,7 +91,7 @@ def main() -> None:
                 g = np.repeat(gt, a.gt_jitter, axis=0)
                 wh = np.repeat(gt[:, 2:] - gt[:, :2], 2, axis=1).repeat(a.gt_jitter, axis=0)
                 g = g + rng.uniform(-0.1, 0.1, g.shape) * wh
-                crops, feats = verifier_inputs(raw.image, g, det.px_per_mm)
+                crops, feats = verifier_inputs(raw.image, g, det.px_per_mm, turn)
                 for k, v in (("crops", crops), ("features", feats), ("label", np.ones(len(g))),
                              ("score", np.full(len(g), np.nan)), ("iou", np.ones(len(g))),
                              ("source", np.ones(len(g))), ("map", np.full(len(g), m)),

@@ -342,15 +342,18 @@ class OnnxDetector:
         if spec is None:
             return None
         card = self.path.with_suffix(".json")
-        if (not isinstance(spec, dict) or set(spec) != {"model", "min_prob"} or not isinstance(spec["model"], str)
+        if (not isinstance(spec, dict) or not {"model", "min_prob"} <= set(spec) <= {"model", "min_prob", "seam_wrap"}
+                or not isinstance(spec["model"], str)
                 or isinstance(spec["min_prob"], bool) or not isinstance(spec["min_prob"], (int, float))
-                or not 0.0 <= float(spec["min_prob"]) <= 1.0):
-            raise InputError(f"{card}: verifier must be {{\"model\": \"<file>.onnx\", \"min_prob\": <0..1>}}")
+                or not 0.0 <= float(spec["min_prob"]) <= 1.0 or not isinstance(spec.get("seam_wrap", False), bool)):
+            raise InputError(f"{card}: verifier must be {{\"model\": \"<file>.onnx\", \"min_prob\": <0..1>"
+                             f"[, \"seam_wrap\": true|false]}}")
         if not self.px_per_mm:
             raise InputError(f"{card}: a verifier needs the card's px_per_mm (it measures boxes in mm)")
         from lmdrepair.detect.verify import BoxVerifier
 
-        return BoxVerifier(card.parent / spec["model"], float(spec["min_prob"]), threads)
+        return BoxVerifier(card.parent / spec["model"], float(spec["min_prob"]), threads,
+                           seam_wrap=spec.get("seam_wrap", False))
 
     def _ensemble(self, files, threads: int) -> list["OnnxDetector"]:
         if files is None:

@@ -485,4 +485,4 @@ def verify_pass(det: OnnxDetector, raw: TileDetections) -> "VerifyPass | None":
         return None
     from lmdrepair.detect.verify import VerifyPass
 
-    return VerifyPass(det.verifier, raw.image, det.px_per_mm)
+    return VerifyPass(det.verifier, raw.image, det.px_per_mm, raw.width if raw.pad else None)

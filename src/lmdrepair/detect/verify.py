@@ -9,8 +9,9 @@ surroundings, stretched to a square crop, plus its size in mm — and gives the
 probability that it is damage. Boxes below the card's ``verifier.min_prob`` are
 dropped; scores are left as they are, so the detector's threshold keeps its meaning.
 
-Card keys (``<model>.json``): ``"verifier": {"model": "wear-verify.onnx", "min_prob": 0.5}``
-(model path relative to the card). The crop geometry below is part of the model's
+Card keys (``<model>.json``): ``"verifier": {"model": "wear-verify.onnx", "min_prob": 0.5,
+"seam_wrap": true}`` (model path relative to the card; ``seam_wrap``, default false: the model
+was trained on crops of full-turn maps wrapped round the seam, see :func:`verifier_inputs`). The crop geometry below is part of the model's
 contract: harvest, training and inference all call :func:`verifier_inputs`.
 """
 
@@ -28,20 +29,27 @@ CONTEXT_FRACTION = 0.25  # surroundings added on each side, as a fraction of the
 CONTEXT_MIN_PX = 6  # ...and at least this many working-image pixels
 
 
-def verifier_inputs(image: np.ndarray, boxes: np.ndarray, px_per_mm: float) -> tuple[np.ndarray, np.ndarray]:
+def verifier_inputs(image: np.ndarray, boxes: np.ndarray, px_per_mm: float, turn_width: int | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """Classifier inputs of ``boxes`` (N, 4) x1y1x2y2 px in ``image`` (H, W, 3) uint8.
 
     Each box grows by ``CONTEXT_FRACTION`` of its side (at least ``CONTEXT_MIN_PX``) on
-    every side, is cut out (mirrored at the image edges) and resized to ``CROP_PX``
-    square, whatever its aspect. Returns ``crops`` (N, CROP_PX, CROP_PX, 3) uint8 (the
-    image's channel order) and ``features`` (N, 4) float32: log width and height in mm,
-    log aspect ratio, and 1 for a box that spans the whole map width (a band round the
-    turn), else 0. ``px_per_mm``: the image's scale.
+    every side, is cut out and resized to ``CROP_PX`` square, whatever its aspect.
+    Beyond the image's edges the window is mirrored, except along the turn of a
+    full-turn map: with ``turn_width`` (the px one turn spans; ``image`` may carry
+    copied seam columns past it) columns are taken modulo ``turn_width``, so a box at
+    the 0°/360° seam sees the real surface on both sides. Returns ``crops`` (N,
+    CROP_PX, CROP_PX, 3) uint8 (the image's channel order) and ``features`` (N, 4)
+    float32: log width and height in mm, log aspect ratio, and 1 for a box that spans
+    the whole map width (≥ 98 % of ``turn_width``, else of W: a band round the turn),
+    else 0. ``px_per_mm``: the image's scale.
     """
     import cv2
 
     boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
     H, W = image.shape[:2]
+    if turn_width is not None and not 0 < turn_width <= W:
+        raise ValueError(f"turn_width {turn_width} outside 1..{W}")
     crops = np.zeros((len(boxes), CROP_PX, CROP_PX, 3), np.uint8)
     w = np.maximum(boxes[:, 2] - boxes[:, 0], 1.0)
     h = np.maximum(boxes[:, 3] - boxes[:, 1], 1.0)
@@ -52,10 +60,15 @@ def verifier_inputs(image: np.ndarray, boxes: np.ndarray, px_per_mm: float) -> t
     y0 = np.floor(boxes[:, 1] - my).astype(np.int64)
     y1 = np.ceil(boxes[:, 3] + my).astype(np.int64)
     for i in range(len(boxes)):  # a map's merged boxes: tens at most
-        # reflect padding covers a window reaching past the image (a box at the map's edge)
-        pl, pr = max(0, -x0[i]), max(0, x1[i] - W)
         pt, pb = max(0, -y0[i]), max(0, y1[i] - H)
-        cut = image[max(y0[i], 0):min(y1[i], H), max(x0[i], 0):min(x1[i], W)]
+        rows = image[max(y0[i], 0):min(y1[i], H)]
+        if turn_width is not None:
+            # the turn closes on itself: columns past either edge are the other edge's
+            cut, pl, pr = rows[:, np.arange(x0[i], x1[i]) % turn_width], 0, 0
+        else:
+            # reflect padding covers a window reaching past the image (a box at the map's edge)
+            pl, pr = max(0, -x0[i]), max(0, x1[i] - W)
+            cut = rows[:, max(x0[i], 0):min(x1[i], W)]
         if cut.size == 0:
             continue
         if pl or pr or pt or pb:
@@ -65,7 +78,7 @@ def verifier_inputs(image: np.ndarray, boxes: np.ndarray, px_per_mm: float) -> t
             cut = cv2.copyMakeBorder(cut, int(pt), int(pb), int(pl), int(pr), mode)
         shrink = cut.shape[0] > CROP_PX or cut.shape[1] > CROP_PX
         crops[i] = cv2.resize(cut, (CROP_PX, CROP_PX), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    full = (w >= 0.98 * W).astype(np.float32)
+    full = (w >= 0.98 * (W if turn_width is None else turn_width)).astype(np.float32)
     feats = np.column_stack([np.log(w / px_per_mm), np.log(h / px_per_mm), np.log(w / h), full]).astype(np.float32)
     return crops, feats
 
@@ -80,22 +93,28 @@ class BoxVerifier:
 
     ``path``: the ONNX file (inputs ``crops`` (N, 3, S, S) float32 and ``features`` (N, 4)
     float32, output (N, 1) probability); ``min_prob``: boxes below it are dropped
-    (:meth:`VerifyPass.judge`).
+    (:meth:`VerifyPass.judge`); ``seam_wrap``: on full-turn maps its crops wrap round the
+    seam (the contract it was trained with).
     """
 
-    def __init__(self, path: str | Path, min_prob: float, threads: int | None = None):
+    def __init__(self, path: str | Path, min_prob: float, threads: int | None = None, seam_wrap: bool = False):
         self.path = Path(path)
+        self.seam_wrap = bool(seam_wrap)
         self.session = cpu_session(self.path, threads, "verifier model")
         names = [i.name for i in self.session.get_inputs()]
         if names != ["crops", "features"]:
             raise InputError(f"{self.path}: not a box verifier (inputs {names}, expected crops, features)")
         self.min_prob = float(min_prob)
 
-    def probabilities(self, image: np.ndarray, boxes: np.ndarray, px_per_mm: float) -> np.ndarray:
-        """(N,) float64 probability that each box (px of ``image``, at ``px_per_mm``) is damage."""
+    def probabilities(self, image: np.ndarray, boxes: np.ndarray, px_per_mm: float,
+                      turn_width: int | None = None) -> np.ndarray:
+        """(N,) float64 probability that each box (px of ``image``, at ``px_per_mm``) is damage.
+        ``turn_width``: the px one turn spans on a full-turn map (None otherwise); used only by a
+        ``seam_wrap`` model (an older one was trained without it)."""
         if not len(boxes):
             return np.zeros(0)
-        return self.crop_probabilities(*verifier_inputs(image, boxes, px_per_mm))
+        return self.crop_probabilities(*verifier_inputs(image, boxes, px_per_mm,
+                                                        turn_width if self.seam_wrap else None))
 
     def crop_probabilities(self, crops: np.ndarray, features: np.ndarray) -> np.ndarray:
         """(N,) float64 probability from :func:`verifier_inputs`' crops and features: the mean over
@@ -114,8 +133,9 @@ class VerifyPass:
     """:class:`BoxVerifier` bound to one working image, cached per box (a threshold sweep
     meets the same merged box many times); :meth:`judge` says which boxes are damage."""
 
-    def __init__(self, verifier: BoxVerifier, image: np.ndarray, px_per_mm: float):
+    def __init__(self, verifier: BoxVerifier, image: np.ndarray, px_per_mm: float, turn_width: int | None = None):
         self.verifier, self.image, self.px_per_mm = verifier, image, float(px_per_mm)
+        self.turn_width = turn_width
         self._cache: dict[bytes, float] = {}
 
     def probabilities(self, boxes: np.ndarray) -> np.ndarray:
@@ -124,7 +144,7 @@ class VerifyPass:
         keys = [np.asarray(b, np.float64).tobytes() for b in boxes]
         todo = [i for i, k in enumerate(keys) if k not in self._cache]
         if todo:
-            p = self.verifier.probabilities(self.image, np.asarray(boxes)[todo], self.px_per_mm)
+            p = self.verifier.probabilities(self.image, np.asarray(boxes)[todo], self.px_per_mm, self.turn_width)
             self._cache.update({keys[i]: float(v) for i, v in zip(todo, p)})
         return np.array([self._cache[k] for k in keys], np.float64)
 
