@@ -56,6 +56,7 @@ data = ("the detector's own merged, refined boxes (thresholds 0.1 and 0.25) on f
         "(tools/train/verify_harvest.py): seeds 700000- (200 damaged + 6 nuisances, 150 sound + nuisances, 80 + 80 "
         "hard damaged / sound, 100 clean, 50 + 50 at 6.08 px/mm) and 770000- (300 damaged, 200 sound, 120 + 120 hard, "
         "60 + 60 at 6.08 px/mm)")
+cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "CPU")
 if rnd == "r7":
     data += (" and 860000- (80 + 80 hard damaged / sound and 115 + 115 damaged / sound with 6 nuisances, all at "
              "6.08 px/mm), crops of full-turn maps wrapped round the seam (--seam-wrap)")
@@ -64,8 +65,7 @@ card["verifier_training"] = {
     "data": data + "; a box matching a true defect at IoU >= 0.5 is damage, one overlapping none is "
             "not, others are left out; plus two jittered crops of every true box",
     "train_crops": tr["train_crops"], "train_damage": tr["train_damage"], "epochs": tr["epochs"],
-    "wall_time_min": tr["wall_time_min"], "machine": "shared 2-core x86-64 VM ("
-    + open("/proc/cpuinfo").read().split("model name")[1].split(":")[1].split("\n")[0].strip() + ", no GPU), "
+    "wall_time_min": tr["wall_time_min"], "machine": f"shared 2-core x86-64 VM ({cpu}, no GPU), "
     f"torch {tr['torch']}, {tr['threads']} threads",
     "chosen_on": "validation crops of the detector's validation maps (tools/train/verify_choose.py: <= 0.1 false "
                  "positives per sound map, then the most recall), confirmed with detect val on those maps",

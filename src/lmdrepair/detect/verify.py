@@ -11,8 +11,9 @@ dropped; scores are left as they are, so the detector's threshold keeps its mean
 
 Card keys (``<model>.json``): ``"verifier": {"model": "wear-verify.onnx", "min_prob": 0.5,
 "seam_wrap": true}`` (model path relative to the card; ``seam_wrap``, default false: the model
-was trained on crops of full-turn maps wrapped round the seam, see :func:`verifier_inputs`). The crop geometry below is part of the model's
-contract: harvest, training and inference all call :func:`verifier_inputs`.
+was trained on crops of full-turn maps wrapped round the seam, see :func:`verifier_inputs`).
+The crop geometry below is part of the model's contract: harvest, training and inference all
+call :func:`verifier_inputs`.
 """
 
 from __future__ import annotations
