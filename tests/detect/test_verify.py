@@ -164,7 +164,8 @@ def test_a_seam_wrap_verifier_is_given_the_turn_only_on_full_turn_maps():
     img = rng.integers(90, 160, (150, 600, 3), dtype=np.uint8)
     full = map_tile_detections(det, img, 3.0, conf=0.5, full_turn=True)
     part = map_tile_detections(det, img, 3.0, conf=0.5, full_turn=False)
-    assert full.image.shape[1] > full.width == 600 and verify_pass(det, full).turn_width == 600
+    assert full.image.shape[1] > full.turn_width == 600 and verify_pass(det, full).turn_width == 600
+    assert part.turn_width is None
     assert verify_pass(det, part).turn_width is None
     boxes = np.array([[0, 40, 30, 70], [560, 40, 600, 70]], float)
     wrap = BoxVerifier(VERIFIER, 0.5, threads=1, seam_wrap=True)

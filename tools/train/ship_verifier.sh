@@ -56,10 +56,10 @@ data = ("the detector's own merged, refined boxes (thresholds 0.1 and 0.25) on f
         "(tools/train/verify_harvest.py): seeds 700000- (200 damaged + 6 nuisances, 150 sound + nuisances, 80 + 80 "
         "hard damaged / sound, 100 clean, 50 + 50 at 6.08 px/mm) and 770000- (300 damaged, 200 sound, 120 + 120 hard, "
         "60 + 60 at 6.08 px/mm)")
-cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "CPU")
 if rnd == "r7":
     data += (" and 860000- (80 + 80 hard damaged / sound and 115 + 115 damaged / sound with 6 nuisances, all at "
              "6.08 px/mm), crops of full-turn maps wrapped round the seam (--seam-wrap)")
+cpu = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), "CPU")
 card["verifier_training"] = {
     "round": rnd,
     "data": data + "; a box matching a true defect at IoU >= 0.5 is damage, one overlapping none is "

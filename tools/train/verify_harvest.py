@@ -60,7 +60,7 @@ def main() -> None:
             sx, sy = raw.scale_xy
             gt = truth.boxes * [sx, sy, sx, sy]
             refiner = BoxRefiner(det, raw.image)
-            turn = raw.width if a.seam_wrap and raw.pad else None
+            turn = raw.turn_width if a.seam_wrap else None
             seen: set[bytes] = set()
             m = len(maps)
             maps.append(str(p))

@@ -152,6 +152,11 @@ class TileDetections:
     scale_xy: tuple[float, float] = (1.0, 1.0)
     image: np.ndarray | None = None  # the working image (seam padding included), for refinement
 
+    @property
+    def turn_width(self) -> int | None:
+        """Working px one turn spans on a full-turn (seam-padded) image, else None."""
+        return self.width if self.pad else None
+
     def merged(self, conf: float = 0.0, merge_iou: float = 0.5, max_det: int = 3000,
                polygons: bool = True, member_ratio: float = MEMBER_RATIO,
                refiner: "BoxRefiner | None" = None, verifier: "VerifyPass | None" = None) -> Detections:
@@ -485,4 +490,4 @@ def verify_pass(det: OnnxDetector, raw: TileDetections) -> "VerifyPass | None":
         return None
     from lmdrepair.detect.verify import VerifyPass
 
-    return VerifyPass(det.verifier, raw.image, det.px_per_mm, raw.width if raw.pad else None)
+    return VerifyPass(det.verifier, raw.image, det.px_per_mm, raw.turn_width)
